@@ -1,0 +1,44 @@
+# sonarfollow — one command for the main job, one for the tests. Both set up a fresh machine:
+# Debian packages (the AVR toolchain, simavr, arduino-mk) and a .venv with the Python deps.
+
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+APT_PKGS := gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude arduino-mk pkg-config libelf-dev
+STAMP   := $(VENV)/.installed
+
+.PHONY: run quick test bench firmware deps venv clean
+
+run: venv deps            ## the whole job: baseline, train, evaluate, export, firmware in the loop
+	$(BIN)/sonarfollow run $(ARGS)
+
+quick: venv deps          ## the whole job with tiny budgets (< 3 min)
+	$(BIN)/sonarfollow run --quick $(ARGS)
+
+test: venv deps           ## the test suite
+	$(BIN)/python -m pytest $(ARGS)
+
+bench: venv
+	$(BIN)/sonarfollow bench
+
+firmware: deps
+	$(MAKE) -C firmware
+
+deps:                     ## Debian packages (as root, or with sudo)
+	@missing=$$(for p in $(APT_PKGS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages: $$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[onnx,test]'
+	touch $@
+
+clean:
+	rm -rf $(VENV) runs results firmware/build-* *.egg-info

@@ -1,0 +1,86 @@
+# sonarfollow — default world and environment configuration.
+# SI units throughout. Provenance of each value: [published] datasheet / source study,
+# [estimate] our choice (SPEC.md says the source gives equations, not numbers),
+# [design] a choice of this project (timing, rewards). Override any subset with a partial YAML.
+
+robot:                              # the follower, Seeed Skeleton Bot 4WD Hercules (SPEC §1)
+  mass_kg: 2.5                      # [estimate] chassis + battery + electronics
+  length_m: 0.30                    # [estimate] chassis box, for yaw inertia and collision shape
+  width_m: 0.24                     # [estimate]
+  wheel_radius_m: 0.04              # [estimate] RC-car wheel
+  half_track_m: 0.10                # [estimate] c
+  cg_to_rear_axle_m: 0.08           # [estimate] a
+  cg_to_front_axle_m: 0.08          # [estimate] b
+  mu_rolling: 0.05                  # [estimate] μ_s, longitudinal rolling resistance
+  mu_lateral: 0.60                  # [estimate] μ_l, lateral skid friction (rubber on floor)
+  friction_smoothing_s_per_m: 100.0 # [estimate] k_s of ŝgn(σ) = 2/π·atan(k_s σ)
+
+motor:                              # one geared 12 V DC motor per side (SPEC §1, estimate)
+  battery_v: 12.0                   # [published] nominal pack voltage
+  gear_ratio: 36.0                  # [published] 36:1 gearbox
+  torque_constant_nm_per_a: 0.01768 # [estimate] k_t at the motor shaft, = k_e in SI
+  back_emf_v_s_per_rad: 0.01768     # [estimate] k_e; gives 180 rpm no-load at the wheel
+  resistance_ohm: 5.0               # [estimate] armature resistance (≈2.4 A stall at 12 V)
+  current_limit_a: 2.0              # [estimate] motor driver current limit
+  efficiency: 0.8                   # [estimate] gearbox efficiency on torque
+
+sonar:                              # two HC-SR04 modules on the front bumper (SPEC §2)
+  baseline_m: 0.10                  # [published] B, distance between the two modules
+  mount_x_m: 0.15                   # [estimate] bumper, ahead of the centre of mass
+  mount_yaw_deg: 0.0                # [design] toe-out of each module (left +, right -)
+  cone_deg: 15.0                    # [published] measuring angle
+  n_rays: 5                         # [design] rays in the fan that samples the cone
+  min_range_m: 0.02                 # [published]
+  max_range_m: 4.0                  # [published]
+  noise_std_m: 0.003                # [published] ~3 mm resolution, taken as 1σ noise
+  dropout_prob: 0.01                # [estimate] a return lost at random
+  max_incidence_deg: 40.0           # [estimate] beyond this the surface is an acoustic mirror
+  fire_together: false              # [design] modules fired in turn (no crosstalk)
+  temperature_c: 20.0               # [estimate] air temperature for the speed of sound
+  echo_tick_us: 4                   # [design] firmware times the echo in 4 µs ticks (Timer1 /64)
+  us_per_cm: 58.0                   # [published] firmware's conversion, cm = µs / 58
+
+timing:
+  control_period_s: 0.06            # [published] ≥ 60 ms HC-SR04 cycle; sensors fired 30 ms apart
+  physics_dt_s: 0.015               # [design] 4 substeps per period (stability/accuracy: tests)
+
+leader:                             # the robot being followed (SPEC §4)
+  length_m: 0.30                    # [estimate] similar size to the follower
+  width_m: 0.24
+  start_gap_m: 0.7                  # [design] initial bumper-to-leader gap
+  start_lateral_jitter_m: 0.05      # [design] seeded uniform jitter of the start
+  start_heading_jitter_deg: 5.0
+  max_speed_m_s: 0.70               # [design] up to the follower's top speed (0.75 m/s)
+
+world:
+  arena_half_size_m: null           # null: open floor; a number: square walls at ±this
+  obstacles: []                     # boxes: {x_m, y_m, width_m, height_m}
+
+reward:                             # weights of the named terms in info["rewards"]
+  safety_distance_m: 0.5            # [design] d_safe, wanted bumper-to-leader gap
+  band_m: 0.05                      # [design] the "within ±5 cm" band
+  gap: 1.0                          # −|gap − d_safe| (m, capped at 1)
+  in_band: 0.5                      # +1 inside the band
+  bearing: 0.3                      # −|bearing| / (half cone)  (capped at 1)
+  collision: 10.0                   # −1 on contact (episode terminates)
+  lost: 0.5                         # −1 while the leader is outside every sonar ray
+  effort: 0.05                      # −mean |Δduty|
+
+observation:
+  history: 3                        # latest reading pair and the 2 before it
+  include_prev_action: true
+
+randomization:                      # domain randomisation, seeded, off by default
+  enabled: false
+  ranges:
+    mass_frac: 0.2
+    friction_frac: 0.3
+    motor_gain_frac: 0.15
+    sonar_noise_std_m: [0.002, 0.01]
+    mount_yaw_deg: 3.0
+    mount_offset_m: 0.01
+    temperature_c: [0.0, 35.0]
+
+episode:
+  duration_s: 30.0
+  scenarios: [cruise, s_curve, stop_and_go, sharp_turn, speed_ramp, absent_then_appearing, leaving_cones]

@@ -1,0 +1,116 @@
+"""Skid-steer mobile robot (SSMR) dynamics of SPEC §1, integrated at the velocity level.
+
+The body has three degrees of freedom (v_x, v_y, ω in the body frame). Per wheel: normal load
+from the static weight split, traction τ_side/(2r), arctan-smoothed Coulomb rolling resistance
+and lateral skid friction. The friction is stiff (k_s ≫ 1), so the velocity update is linearly
+implicit (one Newton step of backward Euler on the velocities):
+
+    (M − h·J) Δu = h·w(u)
+
+where w is the body wrench and J = ∂w/∂u (symmetric, negative semi-definite), which is
+unconditionally stable for the dissipative friction and back-EMF terms and exact at rest. The
+resulting Δu is handed to pymunk as the equivalent force m·ΔV/h, so pymunk integrates the pose
+and resolves contacts with the same velocities.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sonarfollow.envs.config import RobotConfig
+from sonarfollow.envs.motor import DCMotor
+
+G = 9.81
+_TWO_OVER_PI = 2.0 / math.pi
+
+
+@dataclass(frozen=True)
+class Wheel:
+    x: float
+    y: float
+    normal_n: float
+    left: bool
+
+
+class SkidSteer:
+    """The follower's dynamics; knows nothing of pymunk or Gymnasium."""
+
+    def __init__(self, cfg: RobotConfig, motor: DCMotor, mass_scale: float = 1.0, friction_scale: float = 1.0):
+        self.mass_kg = cfg.mass_kg * mass_scale
+        self.inertia = cfg.yaw_inertia_kg_m2 * mass_scale
+        self.r = cfg.wheel_radius_m
+        self.c = cfg.half_track_m
+        a, b = cfg.cg_to_rear_axle_m, cfg.cg_to_front_axle_m
+        mg = self.mass_kg * G
+        n_rear = b / (2 * (a + b)) * mg
+        n_front = a / (2 * (a + b)) * mg
+        c = self.c
+        # 1 rear-left, 2 front-left, 3 front-right, 4 rear-right
+        self.wheels = (
+            Wheel(-a, c, n_rear, True),
+            Wheel(b, c, n_front, True),
+            Wheel(b, -c, n_front, False),
+            Wheel(-a, -c, n_rear, False),
+        )
+        self.mu_s = cfg.mu_rolling * friction_scale
+        self.mu_l = cfg.mu_lateral * friction_scale
+        self.k_s = cfg.friction_smoothing_s_per_m
+        self.motor = motor
+        # flattened per-wheel constants for the hot loop
+        self._w = tuple((w.x, w.y, self.mu_s * w.normal_n, self.mu_l * w.normal_n, w.left) for w in self.wheels)
+
+    def wheel_speeds(self, vx: float, w: float) -> tuple[float, float]:
+        """Side wheel angular speeds [rad/s] from body speed and yaw rate (no longitudinal slip)."""
+        return (vx - self.c * w) / self.r, (vx + self.c * w) / self.r
+
+    def wrench(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float):
+        """Body-frame wrench (F_x, F_y, M_z), its Jacobian terms and the side currents."""
+        r, ks = self.r, self.k_s
+        wl, wr = self.wheel_speeds(vx, w)
+        tl, dtl, il = self.motor.torque(duty_l, wl)
+        tr, dtr, ir = self.motor.torque(duty_r, wr)
+        inv2r = 0.5 / r
+        fx_t = fy_t = mz = 0.0
+        sdx = sdxy = sdxyy = sdy = sdyx = sdyxx = 0.0
+        for x, y, fs, fl, left in self._w:
+            vxi = vx - w * y
+            vyi = vy + w * x
+            if left:
+                trac, dtrac = tl * inv2r, dtl * inv2r / r
+            else:
+                trac, dtrac = tr * inv2r, dtr * inv2r / r
+            kx = ks * vxi
+            ky = ks * vyi
+            fxi = trac - fs * _TWO_OVER_PI * math.atan(kx)
+            fyi = -fl * _TWO_OVER_PI * math.atan(ky)
+            dx = fs * _TWO_OVER_PI * ks / (1.0 + kx * kx) - dtrac
+            dy = fl * _TWO_OVER_PI * ks / (1.0 + ky * ky)
+            fx_t += fxi
+            fy_t += fyi
+            mz += x * fyi - y * fxi
+            sdx += dx
+            sdxy += dx * y
+            sdxyy += dx * y * y
+            sdy += dy
+            sdyx += dy * x
+            sdyxx += dy * x * x
+        return (fx_t, fy_t, mz), (sdx, sdxy, sdxyy, sdy, sdyx, sdyxx), (il, ir)
+
+    def velocity_step(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float, h: float):
+        """Linearly implicit velocity update over ``h`` seconds.
+
+        Returns (Δv_x, Δv_y, Δω) in the body frame and the side currents (i_L, i_R) [A].
+        """
+        (fx, fy, mz), (sdx, sdxy, sdxyy, sdy, sdyx, sdyxx), currents = self.wrench(vx, vy, w, duty_l, duty_r)
+        # A = M − hJ with J = −Σ(D_x e_x e_xᵀ + D_y e_y e_yᵀ), e_x = (1, 0, −y), e_y = (0, 1, x)
+        a11 = self.mass_kg + h * sdx
+        a22 = self.mass_kg + h * sdy
+        a13 = -h * sdxy
+        a23 = h * sdyx
+        a33 = self.inertia + h * (sdxyy + sdyxx)
+        r1, r2, r3 = h * fx, h * fy, h * mz
+        d3 = (r3 - a13 * r1 / a11 - a23 * r2 / a22) / (a33 - a13 * a13 / a11 - a23 * a23 / a22)
+        d1 = (r1 - a13 * d3) / a11
+        d2 = (r2 - a23 * d3) / a22
+        return (d1, d2, d3), currents

@@ -1,0 +1,179 @@
+"""Scripted leader behaviours (SPEC §4), each a seeded generator of speed and yaw-rate commands.
+
+A scenario draws its parameters from the ``rng`` it is built with, gives the leader's start
+pose relative to the follower (which starts at the origin facing +x), and answers
+``command(t, pose) -> (v [m/s], ω [rad/s])``. The leader's actual speed follows the command
+with a bounded acceleration. Plain Python: no pymunk, no Gymnasium.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sonarfollow.envs.config import SCENARIOS, LeaderConfig
+
+LEADER_ACCEL_M_S2 = 1.0
+"""Acceleration bound of the leader's speed [m/s²]."""
+
+
+class Scenario:
+    name = ""
+
+    def __init__(self, rng: np.random.Generator, cfg: LeaderConfig, follower_nose_m: float):
+        self.rng = rng
+        self.cfg = cfg
+        self.vmax = cfg.max_speed_m_s
+        # start: the leader's rear at start_gap_m ahead of the follower's bumper
+        x0 = follower_nose_m + cfg.start_gap_m + cfg.length_m / 2
+        y0 = rng.uniform(-1, 1) * cfg.start_lateral_jitter_m
+        th0 = math.radians(rng.uniform(-1, 1) * cfg.start_heading_jitter_deg)
+        self.start = (x0, y0, th0)
+        self.setup()
+
+    def setup(self) -> None:
+        pass
+
+    def command(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def u(self, lo: float, hi: float) -> float:
+        return float(self.rng.uniform(lo, hi))
+
+    def sign(self) -> float:
+        return 1.0 if self.rng.random() < 0.5 else -1.0
+
+
+class Cruise(Scenario):
+    name = "cruise"
+
+    def setup(self):
+        self.v = self.u(0.2, 0.45) * self.vmax / 0.7
+
+    def command(self, t, pose):
+        return self.v, 0.0
+
+
+class SCurve(Scenario):
+    name = "s_curve"
+
+    def setup(self):
+        self.v = self.u(0.25, 0.4)
+        self.amp = self.u(0.3, 0.6) * self.sign()
+        self.period = self.u(6.0, 10.0)
+        self.t0 = self.u(1.0, 3.0)
+
+    def command(self, t, pose):
+        if t < self.t0:
+            return self.v, 0.0
+        return self.v, self.amp * math.sin(2 * math.pi * (t - self.t0) / self.period)
+
+
+class StopAndGo(Scenario):
+    name = "stop_and_go"
+
+    def setup(self):
+        self.v = self.u(0.25, 0.45)
+        self.switch = []
+        t, going = 0.0, True
+        while t < 600.0:
+            t += self.u(2.0, 5.0) if going else self.u(1.0, 3.0)
+            self.switch.append(t)
+            going = not going
+
+    def command(self, t, pose):
+        k = int(np.searchsorted(self.switch, t, side="right"))
+        return (self.v if k % 2 == 0 else 0.0), 0.0
+
+
+class SharpTurn(Scenario):
+    name = "sharp_turn"
+
+    def setup(self):
+        self.v = self.u(0.2, 0.35)
+        self.t_turn = self.u(3.0, 6.0)
+        self.rate = self.u(1.0, 1.5) * self.sign()
+        self.turn_s = (math.pi / 2) / abs(self.rate)
+        self.t_turn2 = self.t_turn + self.turn_s + self.u(4.0, 8.0)
+        self.rate2 = -self.rate if self.rng.random() < 0.5 else self.rate
+
+    def command(self, t, pose):
+        if self.t_turn <= t < self.t_turn + self.turn_s:
+            return self.v, self.rate
+        if self.t_turn2 <= t < self.t_turn2 + self.turn_s:
+            return self.v, self.rate2
+        return self.v, 0.0
+
+
+class SpeedRamp(Scenario):
+    name = "speed_ramp"
+
+    def setup(self):
+        self.lo = self.u(0.05, 0.15)
+        self.hi = self.u(0.5, 1.0) * self.vmax
+        self.ramp_s = self.u(10.0, 15.0)
+
+    def command(self, t, pose):
+        phase = (t % (2 * self.ramp_s)) / self.ramp_s
+        frac = phase if phase <= 1 else 2 - phase
+        return self.lo + (self.hi - self.lo) * frac, 0.0
+
+
+class AbsentThenAppearing(Scenario):
+    """The leader starts outside every cone, beside the follower's path, then drives across it
+    and turns to lead."""
+
+    name = "absent_then_appearing"
+
+    def setup(self):
+        side = self.sign()
+        self.side = side
+        self.start = (self.u(1.3, 2.0), side * self.u(1.0, 1.5), -side * math.pi / 2)
+        self.t_go = self.u(0.5, 3.0)
+        self.v = self.u(0.2, 0.35)
+        self.turning = False
+        self.done = False
+
+    def command(self, t, pose):
+        if t < self.t_go:
+            return 0.0, 0.0
+        x, y, th = pose
+        if not self.done and not self.turning and self.side * y <= 0.15:
+            self.turning = True
+        if self.turning:
+            if abs(math.remainder(th, 2 * math.pi)) < 0.05:
+                self.turning, self.done = False, True
+            else:
+                return self.v, self.side * 1.5
+        return self.v, 0.0
+
+
+class LeavingCones(Scenario):
+    name = "leaving_cones"
+
+    def setup(self):
+        self.v = self.u(0.2, 0.35)
+        self.t_leave = self.u(3.0, 6.0)
+        self.rate = 2.0 * self.sign()
+
+    def command(self, t, pose):
+        if t < self.t_leave:
+            return self.v, 0.0
+        if t < self.t_leave + (math.pi / 2) / abs(self.rate):
+            return self.v, self.rate
+        return self.vmax, 0.0
+
+
+REGISTRY: dict[str, type[Scenario]] = {
+    cls.name: cls for cls in (Cruise, SCurve, StopAndGo, SharpTurn, SpeedRamp, AbsentThenAppearing, LeavingCones)
+}
+assert tuple(REGISTRY) == SCENARIOS  # noqa: S101 — a programming invariant, not input validation
+
+
+def make_scenario(name: str, rng: np.random.Generator, cfg: LeaderConfig, follower_nose_m: float) -> Scenario:
+    try:
+        cls = REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(REGISTRY)}") from None
+    return cls(rng, cfg, follower_nose_m)

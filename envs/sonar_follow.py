@@ -1,0 +1,222 @@
+"""``SonarFollow-v0``: follow a scripted leader robot with two ultrasonic rangers."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sonarfollow.envs.config import EnvConfig, load_env_config
+from sonarfollow.envs.sonar import NO_ECHO
+from sonarfollow.envs.world import World
+
+
+def ticks_to_obs(ticks: int, max_ticks: int) -> float:
+    """A sonar reading as the policy sees it: range / max range in [0, 1]; no echo is 1."""
+    if ticks == NO_ECHO or ticks >= max_ticks:
+        return 1.0
+    return ticks / max_ticks
+
+
+class SonarFollowEnv(gym.Env):
+    """A four-wheel skid-steer robot follows a leader robot using only two HC-SR04 sonars.
+
+    ## Description
+    A top-down pymunk world (see :mod:`sonarfollow.envs.world`). The follower starts at the
+    origin facing +x; the leader, a robot of similar size, drives one of the scripted scenarios
+    (``cruise``, ``s_curve``, ``stop_and_go``, ``sharp_turn``, ``speed_ramp``,
+    ``absent_then_appearing``, ``leaving_cones``). The task is to keep the bumper-to-leader gap
+    at the safety distance ``reward.safety_distance_m`` (default 0.5 m) without touching it.
+
+    ## Action space
+    ``Box(-1, 1, (2,), float32)``: PWM duty of the left and the right motor pair, −1 full
+    reverse, +1 full forward. Out-of-range actions are **clipped** to [−1, 1]; a NaN or
+    infinite action raises ``ValueError``. The action is held for one control period.
+
+    ## Observation space
+    ``Box(low, high, (2·history + 2,), float32)``, only what the Uno itself has:
+
+    | index                | value                                    | range   | unit          |
+    |----------------------|------------------------------------------|---------|---------------|
+    | 0, 1                 | latest left, right reading               | [0, 1]  | range / 4 m   |
+    | 2k, 2k+1 (k < hist.) | the reading pair k periods before        | [0, 1]  | range / 4 m   |
+    | 2·history, +1        | previous action (left, right duty)       | [−1, 1] | duty          |
+
+    A reading is the echo width in 4 µs ticks, converted with the firmware's nominal 58 µs/cm;
+    "no echo" (timeout, dropout, nothing in the cone) reads as 1.0. The previous-action entries
+    are present when ``observation.include_prev_action`` (default true).
+
+    ## Rewards
+    Named terms, each weighted by ``reward.<name>`` and returned in ``info["rewards"]`` (the
+    already weighted values; the step reward is their sum):
+
+    * ``gap``: −min(|gap − d_safe|, 1) while the leader is visible, −1 otherwise
+    * ``in_band``: +1 while |gap − d_safe| ≤ ``band_m`` (5 cm)
+    * ``bearing``: −min(|bearing| / half cone, 1) while visible
+    * ``collision``: −1 on contact with the leader, a wall or an obstacle
+    * ``lost``: −1 while no sonar ray reaches the leader
+    * ``effort``: −mean |Δduty| against the previous action
+
+    ## Starting state
+    Follower at rest at the origin. The leader's start comes from the scenario (by default its
+    rear 0.7 m ahead, seeded lateral and heading jitter). One control period with motors off is
+    run so that the first observation holds real readings.
+
+    ## Episode end
+    Terminated on a collision. Truncated at ``episode.duration_s`` (default 30 s, 500 steps);
+    ``gymnasium.make`` also wraps the env in a TimeLimit of the default config's step count.
+
+    ## Info
+    ``rewards`` (dict), ``gap_m``, ``bearing_rad``, ``collision``, ``leader_visible``,
+    ``ticks`` (raw readings), ``energy_j``, ``follower_pose``, ``leader_pose``, ``scenario``,
+    ``t_s``.
+
+    ## Arguments
+    ``config``: an :class:`EnvConfig`, a path to a partial YAML, or None for
+    ``configs/env/default.yaml``; ``overrides``: a nested dict merged on top (validated: unknown
+    keys, wrong types and impossible values raise ``ConfigError`` naming the key);
+    ``scenario``: fix the scenario (else drawn per reset from ``episode.scenarios``, or given as
+    ``reset(options={"scenario": ...})``); ``render_mode``: ``"rgb_array"`` (headless) or
+    ``"human"`` (a matplotlib window).
+
+    ## Version history
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 16}
+
+    def __init__(self, config: EnvConfig | str | None = None, overrides: dict | None = None,
+                 scenario: str | None = None, render_mode: str | None = None):
+        if isinstance(config, EnvConfig):
+            if overrides:
+                raise ValueError("pass overrides with a config path, not with an EnvConfig object")
+            self.cfg = config
+        else:
+            self.cfg = load_env_config(config, overrides)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} not in {self.metadata['render_modes']}")
+        if scenario is not None and scenario not in self.cfg.episode.scenarios:
+            raise ValueError(f"scenario {scenario!r} not in episode.scenarios {self.cfg.episode.scenarios}")
+        self.render_mode = render_mode
+        self.fixed_scenario = scenario
+        oc = self.cfg.observation
+        self.history = oc.history
+        n = 2 * oc.history + (2 if oc.include_prev_action else 0)
+        low = np.zeros(n, np.float32)
+        high = np.ones(n, np.float32)
+        if oc.include_prev_action:
+            low[-2:] = -1.0
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.max_steps = self.cfg.max_episode_steps
+        self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
+        rw = self.cfg.reward
+        self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort)
+        self.world: World | None = None
+        self._renderer = None
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        scenario = options.get("scenario", self.fixed_scenario)
+        if scenario is None:
+            names = self.cfg.episode.scenarios
+            scenario = names[int(self.np_random.integers(len(names)))]
+        self.world = World(self.cfg, self.np_random, scenario)
+        self.max_ticks = self.world.sonar.max_ticks
+        self.steps = 0
+        self.prev_action = (0.0, 0.0)
+        res = self.world.step_period(0.0, 0.0)
+        pair = (ticks_to_obs(res.ticks[0], self.max_ticks), ticks_to_obs(res.ticks[1], self.max_ticks))
+        self._hist = [pair] * self.history
+        obs = self._obs()
+        zero = dict.fromkeys(("gap", "in_band", "bearing", "collision", "lost", "effort"), 0.0)
+        info = self._info(res, zero, self.world.gap_m(), self.world.bearing_rad())
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"action must have 2 elements (left, right duty), got shape {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        dl = min(1.0, max(-1.0, float(a[0])))
+        dr = min(1.0, max(-1.0, float(a[1])))
+        res = self.world.step_period(dl, dr)
+        self.steps += 1
+        mt = self.max_ticks
+        self._hist.insert(0, (ticks_to_obs(res.ticks[0], mt), ticks_to_obs(res.ticks[1], mt)))
+        self._hist.pop()
+        effort = 0.5 * (abs(dl - self.prev_action[0]) + abs(dr - self.prev_action[1]))
+        self.prev_action = (dl, dr)
+        gap, bearing = self.world.gap_m(), self.world.bearing_rad()
+        rewards = self._rewards(res, effort, gap, bearing)
+        info = self._info(res, rewards, gap, bearing)
+        terminated = res.collided
+        truncated = self.steps >= self.max_steps
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), float(sum(rewards.values())), terminated, truncated, info
+
+    # ------------------------------------------------------------------------------------------
+    def _obs(self) -> np.ndarray:
+        vals = [v for pair in self._hist for v in pair]
+        if self.cfg.observation.include_prev_action:
+            vals.extend(self.prev_action)
+        return np.array(vals, dtype=np.float32)
+
+    def _rewards(self, res, effort: float, gap: float, bearing: float) -> dict[str, float]:
+        w_gap, w_band, w_bear, w_coll, w_lost, w_eff = self._w
+        err = abs(gap - self.cfg.reward.safety_distance_m)
+        vis = res.leader_visible
+        bearing = abs(bearing)
+        return {
+            "gap": -w_gap * (min(err, 1.0) if vis else 1.0),
+            "in_band": w_band * (1.0 if vis and err <= self.cfg.reward.band_m else 0.0),
+            "bearing": -w_bear * (min(bearing / self._half_cone, 1.0) if vis else 1.0),
+            "collision": -w_coll * (1.0 if res.collided else 0.0),
+            "lost": -w_lost * (0.0 if vis else 1.0),
+            "effort": -w_eff * effort,
+        }
+
+    def _info(self, res, rewards, gap: float, bearing: float) -> dict[str, Any]:
+        w = self.world
+        return {
+            "rewards": rewards,
+            "gap_m": gap,
+            "bearing_rad": bearing,
+            "collision": res.collided,
+            "leader_visible": res.leader_visible,
+            "ticks": res.ticks,
+            "energy_j": res.energy_j,
+            "follower_pose": w.follower_pose(),
+            "leader_pose": w.leader_pose(),
+            "scenario": w.scenario.name,
+            "t_s": w.t,
+        }
+
+    # ------------------------------------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode")
+            return None
+        if self.world is None:
+            raise RuntimeError("call reset() before render()")
+        from sonarfollow.envs.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode)
+        return self._renderer.draw(self.world)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,227 @@
+"""The simulated world: a pymunk space with the skid-steer follower, the scripted leader, the two
+sonars and optional walls and obstacles. Plain Python — no Gymnasium here; the env, the
+controller tests, the evaluation suite and the firmware-in-the-loop harness all drive this.
+
+One call of :meth:`World.step_period` is one control period: the action (left/right duty) is held,
+the left sonar fires at the start of the period and the right one half a period later (SPEC §2:
+fired in turn), and the period's two readings come back with what happened.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+
+from sonarfollow.envs.config import EnvConfig
+from sonarfollow.envs.motor import DCMotor
+from sonarfollow.envs.robot import SkidSteer
+from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
+from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, SonarPair
+
+FOLLOWER_TYPE = 1
+LEADER_TYPE = 2
+OBSTACLE_TYPE = 3
+
+
+@dataclass(frozen=True)
+class PeriodResult:
+    ticks: tuple[int, int]
+    """The period's (left, right) sonar readings, in echo ticks (0 = no echo)."""
+    collided: bool
+    """The follower touched the leader, a wall or an obstacle during the period."""
+    energy_j: float
+    """Electrical energy drawn by both motors during the period [J]."""
+    leader_visible: bool
+    """Some ray of either sonar reached the leader first (noise-free geometry)."""
+
+
+@dataclass(frozen=True)
+class Randomized:
+    """The physical parameters one episode actually uses (after domain randomisation)."""
+
+    mass_scale: float = 1.0
+    friction_scale: float = 1.0
+    motor_gain: float = 1.0
+    sonar_noise_std_m: float = 0.0
+    mount_yaw_rad: float = 0.0
+    mount_offset_m: float = 0.0
+    temperature_c: float = 20.0
+
+
+def draw_randomization(cfg: EnvConfig, rng: np.random.Generator) -> Randomized:
+    base = Randomized(sonar_noise_std_m=cfg.sonar.noise_std_m, temperature_c=cfg.sonar.temperature_c)
+    if not cfg.randomization.enabled:
+        return base
+    r = cfg.randomization.ranges
+    u = rng.uniform(-1.0, 1.0, size=5)
+    return Randomized(
+        mass_scale=1.0 + r.mass_frac * u[0],
+        friction_scale=1.0 + r.friction_frac * u[1],
+        motor_gain=1.0 + r.motor_gain_frac * u[2],
+        sonar_noise_std_m=float(rng.uniform(*r.sonar_noise_std_m)),
+        mount_yaw_rad=math.radians(r.mount_yaw_deg * u[3]),
+        mount_offset_m=r.mount_offset_m * u[4],
+        temperature_c=float(rng.uniform(*r.temperature_c)),
+    )
+
+
+class World:
+    def __init__(self, cfg: EnvConfig, rng: np.random.Generator, scenario: str):
+        self.cfg = cfg
+        self.rng = rng
+        self.params = draw_randomization(cfg, rng)
+        p = self.params
+        rc = cfg.robot
+        self.motor = DCMotor.from_config(cfg.motor, gain=p.motor_gain)
+        self.robot = SkidSteer(rc, self.motor, mass_scale=p.mass_scale, friction_scale=p.friction_scale)
+        self.sonar = SonarPair(cfg.sonar, yaw_offset_rad=p.mount_yaw_rad, mount_offset_m=p.mount_offset_m)
+        self.h = cfg.timing.physics_dt_s
+        self.substeps = cfg.timing.substeps
+        self.t = 0.0
+        self.contacts = 0
+        self._touched = False
+
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        self.space = space
+        body = pymunk.Body(self.robot.mass_kg, self.robot.inertia)
+        shape = pymunk.Poly.create_box(body, (rc.length_m, rc.width_m))
+        shape.filter = pymunk.ShapeFilter(categories=FOLLOWER_CATEGORY)
+        shape.collision_type = FOLLOWER_TYPE
+        shape.friction = 0.5
+        space.add(body, shape)
+        self.body, self.shape = body, shape
+        self.nose_m = rc.length_m / 2
+
+        lc = cfg.leader
+        self.scenario = make_scenario(scenario, rng, lc, self.nose_m)
+        lead = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        x0, y0, th0 = self.scenario.start
+        lead.position = (x0, y0)
+        lead.angle = th0
+        lshape = pymunk.Poly.create_box(lead, (lc.length_m, lc.width_m))
+        lshape.collision_type = LEADER_TYPE
+        space.add(lead, lshape)
+        self.leader, self.leader_shape = lead, lshape
+        self.leader_speed = 0.0
+
+        wc = cfg.world
+        statics = []
+        if wc.arena_half_size_m is not None:
+            s = wc.arena_half_size_m
+            corners = [(-s, -s), (s, -s), (s, s), (-s, s)]
+            for i in range(4):
+                statics.append(pymunk.Segment(space.static_body, corners[i], corners[(i + 1) % 4], 0.01))
+        for ob in wc.obstacles:
+            box = pymunk.Poly(space.static_body, [
+                (ob.x_m - ob.width_m / 2, ob.y_m - ob.height_m / 2), (ob.x_m + ob.width_m / 2, ob.y_m - ob.height_m / 2),
+                (ob.x_m + ob.width_m / 2, ob.y_m + ob.height_m / 2), (ob.x_m - ob.width_m / 2, ob.y_m + ob.height_m / 2)])
+            statics.append(box)
+        for st in statics:
+            st.collision_type = OBSTACLE_TYPE
+            space.add(st)
+        space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
+
+    # -- contacts ------------------------------------------------------------------------------
+    def _on_begin(self, arbiter, space, data) -> None:
+        self.contacts += 1
+        self._touched = True
+
+    def _on_separate(self, arbiter, space, data) -> None:
+        self.contacts = max(0, self.contacts - 1)
+
+    # -- stepping ------------------------------------------------------------------------------
+    def body_velocity(self) -> tuple[float, float, float]:
+        """Follower velocity in its own frame: (v_x, v_y, ω)."""
+        b = self.body
+        v = b.velocity
+        ang = b.angle
+        ca, sa = math.cos(ang), math.sin(ang)
+        return ca * v.x + sa * v.y, -sa * v.x + ca * v.y, b.angular_velocity
+
+    def step_physics(self, duty_l: float, duty_r: float) -> float:
+        """Advance one physics step of ``physics_dt_s``; returns the electrical energy [J]."""
+        b, h = self.body, self.h
+        v = b.velocity
+        ang = b.angle
+        ca, sa = math.cos(ang), math.sin(ang)
+        vx, vy = ca * v.x + sa * v.y, -sa * v.x + ca * v.y
+        (d1, d2, d3), (il, ir) = self.robot.velocity_step(vx, vy, b.angular_velocity, duty_l, duty_r, h)
+        m_over_h = self.robot.mass_kg / h
+        b.force = (m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2))
+        b.torque = self.robot.inertia * d3 / h
+        self._drive_leader()
+        self.space.step(h)
+        self.t += h
+        vb = self.motor.battery_v
+        return (abs(duty_l * vb * il) + abs(duty_r * vb * ir)) * h
+
+    def _drive_leader(self) -> None:
+        lead, h = self.leader, self.h
+        pos = lead.position
+        v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, lead.angle))
+        dv = max(-LEADER_ACCEL_M_S2 * h, min(LEADER_ACCEL_M_S2 * h, v_cmd - self.leader_speed))
+        self.leader_speed += dv
+        ang = lead.angle
+        lead.velocity = (self.leader_speed * math.cos(ang), self.leader_speed * math.sin(ang))
+        lead.angular_velocity = w_cmd
+
+    def step_period(self, duty_l: float, duty_r: float) -> PeriodResult:
+        sonar, space, body, lshape = self.sonar, self.space, self.body, self.leader_shape
+        p = self.params
+        noise = self.rng.standard_normal(2)
+        drop = self.rng.random(2)
+        half = self.substeps // 2
+        self._touched = self.contacts > 0
+        energy = 0.0
+        together = self.cfg.sonar.fire_together
+        ticks = [0, 0]
+        visible = False
+        for k in range(self.substeps):
+            if k == 0 and together:
+                e = (sonar.cast(space, body, 0, lshape), sonar.cast(space, body, 1, lshape))
+                for i in (0, 1):
+                    pos = sonar.sensor_pose(body, i)[:2]
+                    ticks[i] = sonar.reading(e[i], noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m,
+                                             other=e[1 - i], own_pos=pos)
+                visible = e[0].sees_leader or e[1].sees_leader
+            elif not together and (k == 0 or k == half):
+                i = 0 if k == 0 else 1
+                e = sonar.cast(space, body, i, lshape)
+                ticks[i] = sonar.reading(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
+                visible = visible or e.sees_leader
+            energy += self.step_physics(duty_l, duty_r)
+        return PeriodResult((ticks[0], ticks[1]), self._touched or self.contacts > 0, energy, visible)
+
+    def place_leader(self, x: float, y: float, theta: float = 0.0) -> None:
+        """Move the leader (tests and tools); the spatial index follows at once."""
+        self.leader.position = (x, y)
+        self.leader.angle = theta
+        self.space.reindex_shapes_for_body(self.leader)
+
+    # -- ground truth (for rewards and evaluation, never for observations) ---------------------
+    def bumper_point(self) -> tuple[float, float]:
+        b = self.body
+        ang = b.angle
+        return b.position.x + self.nose_m * math.cos(ang), b.position.y + self.nose_m * math.sin(ang)
+
+    def gap_m(self) -> float:
+        """Distance from the follower's bumper midpoint to the leader's hull [m]."""
+        return self.leader_shape.point_query(self.bumper_point()).distance
+
+    def bearing_rad(self) -> float:
+        """Angle of the leader's centre seen from the bumper, relative to the heading."""
+        bx, by = self.bumper_point()
+        lp = self.leader.position
+        return math.remainder(math.atan2(lp.y - by, lp.x - bx) - self.body.angle, 2 * math.pi)
+
+    def follower_pose(self) -> tuple[float, float, float]:
+        b = self.body
+        return b.position.x, b.position.y, b.angle
+
+    def leader_pose(self) -> tuple[float, float, float]:
+        b = self.leader
+        return b.position.x, b.position.y, b.angle

@@ -1,0 +1,129 @@
+"""The HC-SR04 model: geometry, timing code, quantisation and the error phenomena."""
+
+import math
+
+import numpy as np
+import pymunk
+import pytest
+
+from sonarfollow.envs.config import load_env_config
+from sonarfollow.envs.sonar import NO_ECHO, SonarPair, speed_of_sound_m_s
+from sonarfollow.envs.world import World
+
+
+BELIEF_PER_M = 2e4 / (58 * speed_of_sound_m_s(20.0))
+"""Metres the firmware believes per true metre (58 µs/cm against the true speed of sound)."""
+
+
+def _wall_world(dist_m, noise=0.0, drop=0.0, **sonar):
+    cfg = load_env_config(overrides={
+        "sonar": {"noise_std_m": noise, "dropout_prob": drop, **sonar},
+        # a thick wall whose face is dist_m ahead of the bumper
+        "world": {"obstacles": [{"x_m": 0.15 + dist_m + 0.5, "y_m": 0.0, "width_m": 1.0, "height_m": 4.0}]},
+    })
+    w = World(cfg, np.random.default_rng(0), "cruise")
+    w.place_leader(-50.0, 50.0)
+    w.scenario.v = 0.0
+    return w
+
+
+def test_wall_at_known_distance_reads_exact_without_noise():
+    w = _wall_world(1.2)
+    res = w.step_period(0.0, 0.0)
+    s = w.sonar
+    expected = s.path_to_ticks(2 * 1.2, 20.0)
+    assert res.ticks == (expected, expected)
+    # what the firmware believes: 58 µs/cm nominal against the true 343.4 m/s, within a tick
+    assert s.ticks_to_range_m(expected) == pytest.approx(1.2 * BELIEF_PER_M, abs=4 / 5800)
+
+
+def test_wall_reads_within_noise():
+    w = _wall_world(1.0, noise=0.01)
+    reads = [w.sonar.ticks_to_range_m(w.step_period(0.0, 0.0).ticks[0]) for _ in range(400)]
+    scale = BELIEF_PER_M
+    mean = np.mean(reads) / scale
+    assert mean == pytest.approx(1.0, abs=0.003)
+    assert np.std(reads) / scale == pytest.approx(0.01, rel=0.2)
+
+
+def test_quantisation_and_no_echo_code_are_exact():
+    cfg = load_env_config()
+    s = SonarPair(cfg.sonar)
+    c = speed_of_sound_m_s(20.0)
+    # a path of exactly n ticks reads n; a hair shorter reads n-1 (the timer counts whole ticks)
+    n = 1000
+    path = n * 4e-6 * c
+    assert s.path_to_ticks(path * (1 + 1e-9), 20.0) == n
+    assert s.path_to_ticks(path * (1 - 1e-9), 20.0) == n - 1
+    assert NO_ECHO == 0
+    assert s.max_ticks == int(400 * 58 / 4)  # 4.0 m at the firmware's 58 µs/cm
+    assert s.path_to_ticks(2 * 4.5, 20.0) == NO_ECHO
+    assert s.ticks_to_range_m(NO_ECHO) == math.inf
+    assert s.ticks_to_range_m(100) == pytest.approx(100 * 4 / 58 / 100)
+
+
+def test_target_outside_the_cone_gives_no_echo():
+    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0}})
+    w = World(cfg, np.random.default_rng(0), "cruise")
+    w.scenario.v = 0.0
+    # 1.5 m ahead but 0.6 m to the side: 22° off axis, outside the 7.5° half-cone
+    w.place_leader(1.5, 0.6)
+    res = w.step_period(0.0, 0.0)
+    assert res.ticks == (NO_ECHO, NO_ECHO)
+    assert not res.leader_visible
+    w.place_leader(1.5, 0.0)
+    res = w.step_period(0.0, 0.0)
+    assert res.ticks[0] != NO_ECHO and res.ticks[1] != NO_ECHO and res.leader_visible
+
+
+def test_oblique_wall_is_an_acoustic_mirror():
+    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0}})
+    w = World(cfg, np.random.default_rng(0), "cruise")
+    w.scenario.v = 0.0
+    w.place_leader(-50.0, 50.0)
+    # a flat panel 1.2 m ahead, turned 60° from facing the robot (> 40° limit)
+    ang = math.radians(60)
+    dx, dy = 0.6 * math.sin(ang), 0.6 * math.cos(ang)
+    panel = pymunk.Segment(w.space.static_body, (1.35 - dx, dy), (1.35 + dx, -dy), 0.005)
+    w.space.add(panel)
+    assert w.step_period(0.0, 0.0).ticks == (NO_ECHO, NO_ECHO)
+    w.space.remove(panel)
+    ang = math.radians(20)  # the same panel at 20°: it echoes
+    dx, dy = 0.6 * math.sin(ang), 0.6 * math.cos(ang)
+    w.space.add(pymunk.Segment(w.space.static_body, (1.35 - dx, dy), (1.35 + dx, -dy), 0.005))
+    left, right = w.step_period(0.0, 0.0).ticks
+    assert left != NO_ECHO and right != NO_ECHO
+
+
+def test_dropouts_at_the_configured_rate():
+    w = _wall_world(1.0, drop=0.2)
+    reads = [w.step_period(0.0, 0.0).ticks for _ in range(500)]
+    rate = np.mean([t == NO_ECHO for pair in reads for t in pair])
+    assert rate == pytest.approx(0.2, abs=0.04)
+
+
+def test_crosstalk_when_fired_together_takes_the_shorter_path():
+    # the left module faces a near wall, the right one a far wall: fired together,
+    # the right one hears the left's echo first
+    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0, "fire_together": True},
+                                     "world": {"obstacles": [
+                                         {"x_m": 0.75, "y_m": 0.3, "width_m": 0.2, "height_m": 0.5},
+                                         {"x_m": 2.5, "y_m": -0.3, "width_m": 0.2, "height_m": 0.5}]}})
+    w = World(cfg, np.random.default_rng(0), "cruise")
+    w.place_leader(-50.0, 50.0)
+    w.scenario.v = 0.0
+    left, right = w.step_period(0.0, 0.0).ticks
+    assert right < w.sonar.path_to_ticks(2 * 2.2, 20.0)  # not its own far wall
+    assert abs(right - left) < 0.1 * left
+    cfg2 = cfg.model_copy(update={"sonar": cfg.sonar.model_copy(update={"fire_together": False})})
+    w2 = World(cfg2, np.random.default_rng(0), "cruise")
+    w2.place_leader(-50.0, 50.0)
+    _, right2 = w2.step_period(0.0, 0.0).ticks
+    assert right2 > 1.5 * left
+
+
+def test_speed_of_sound_from_temperature():
+    assert speed_of_sound_m_s(20.0) == pytest.approx(343.42)
+    cold = _wall_world(2.0, temperature_c=0.0).step_period(0, 0).ticks[0]
+    hot = _wall_world(2.0, temperature_c=40.0).step_period(0, 0).ticks[0]
+    assert cold > hot  # slower sound, longer echo
