@@ -129,7 +129,7 @@ class AbsentThenAppearing(Scenario):
     def setup(self):
         side = self.sign()
         self.side = side
-        self.start = (self.u(1.3, 2.0), side * self.u(1.0, 1.5), -side * math.pi / 2)
+        self.start = (self.u(2.2, 3.0), side * self.u(1.0, 1.5), -side * math.pi / 2)
         self.t_go = self.u(0.5, 3.0)
         self.v = self.u(0.2, 0.35)
         self.turning = False

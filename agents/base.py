@@ -1,0 +1,37 @@
+"""What every controller offers the evaluation suite: observation in, action out."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+
+class Agent(Protocol):
+    name: str
+
+    def reset(self) -> None:
+        """Forget internal state at the start of an episode."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action (left, right duty in [−1, 1]) for one observation."""
+
+
+def make_agent(spec: str, env_cfg, **kw) -> Agent:
+    """Build an agent from its command-line spec: ``s-path``, ``firmware``, ``int8:PATH`` or a
+    path to a trained policy (a run folder or a ``.zip``)."""
+    if spec == "s-path":
+        from sonarfollow.agents.s_path import SPathAgent
+
+        return SPathAgent.from_config(env_cfg, **kw)
+    if spec == "firmware":
+        from sonarfollow.agents.firmware_agent import FirmwareAgent
+
+        return FirmwareAgent(env_cfg, **kw)
+    if spec.startswith("int8:"):
+        from sonarfollow.export.quantize import Int8Agent
+
+        return Int8Agent.from_model(spec[5:] or None, env_cfg, **kw)
+    from sonarfollow.agents.ppo import PolicyAgent
+
+    return PolicyAgent.load(spec, **kw)

@@ -1,0 +1,220 @@
+"""The fixed evaluation suite: every leader scenario × N held-out seeds, and its metrics.
+
+Metric definitions (also in the README):
+
+* ``rms_gap_m`` — root mean square of (gap − d_safe) over the steps where the leader is in
+  range (some sonar ray reaches it, noise-free geometry), pooled over episodes.
+* ``in_band`` — fraction of all steps with |gap − d_safe| ≤ 5 cm.
+* ``collision_rate`` — fraction of episodes that end in a contact.
+* ``lost_rate`` — fraction of episodes in which the leader, once seen, stays out of every
+  sonar ray for ``LOST_AFTER_S`` (2 s) on end.
+* ``dduty`` — mean over steps of ½(|Δduty_L| + |Δduty_R|).
+* ``energy_j`` — electrical energy drawn by both motors per episode, mean [J].
+
+Seeds: episode k of scenario i uses ``EVAL_SEED_BASE + 1000·i + k``; training uses seeds below
+``EVAL_SEED_BASE``, so the suite is always held out.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sonarfollow.envs.config import EnvConfig, load_env_config
+from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+EVAL_SEED_BASE = 1_000_000
+LOST_AFTER_S = 2.0
+METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "dduty", "energy_j")
+HEADERS = {"rms_gap_m": "RMS gap err [m]", "in_band": "in ±5 cm", "collision_rate": "collisions",
+           "lost_rate": "target lost", "dduty": "mean |Δduty|", "energy_j": "energy [J]"}
+
+
+@dataclass
+class Episode:
+    scenario: str
+    seed: int
+    steps: int = 0
+    in_range: int = 0
+    sq_err: float = 0.0
+    in_band: int = 0
+    collision: bool = False
+    lost: bool = False
+    dduty: float = 0.0
+    energy_j: float = 0.0
+    trace: dict = field(default_factory=dict)
+
+
+def suite(env_cfg: EnvConfig, seeds_per_scenario: int) -> list[tuple[str, int]]:
+    return [(sc, EVAL_SEED_BASE + 1000 * i + k)
+            for i, sc in enumerate(env_cfg.episode.scenarios) for k in range(seeds_per_scenario)]
+
+
+def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode:
+    cfg = env.cfg
+    d_safe, band = cfg.reward.safety_distance_m, cfg.reward.band_m
+    lost_steps = int(round(LOST_AFTER_S / cfg.timing.control_period_s))
+    obs, info = env.reset(seed=seed, options={"scenario": scenario})
+    agent.reset()
+    ep = Episode(scenario, seed)
+    tr = {k: [] for k in ("t", "gap", "visible", "fx", "fy", "lx", "ly", "dl", "dr")}
+    seen, unseen_run, prev = False, 0, np.zeros(2)
+    done = False
+    while not done:
+        action = np.clip(np.asarray(agent.act(obs), dtype=np.float64), -1, 1)
+        obs, _, term, trunc, info = env.step(action)
+        done = term or trunc
+        gap, vis = info["gap_m"], info["leader_visible"]
+        ep.steps += 1
+        if vis:
+            ep.in_range += 1
+            ep.sq_err += (gap - d_safe) ** 2
+        ep.in_band += abs(gap - d_safe) <= band
+        ep.collision |= info["collision"]
+        ep.dduty += 0.5 * float(np.abs(action - prev).sum())
+        ep.energy_j += info["energy_j"]
+        prev = action
+        seen |= vis
+        unseen_run = 0 if vis else unseen_run + 1
+        ep.lost |= seen and unseen_run >= lost_steps
+        for k, v in zip(tr, (info["t_s"], gap, vis, *info["follower_pose"][:2], *info["leader_pose"][:2], *action)):
+            tr[k].append(float(v))
+    ep.trace = tr
+    return ep
+
+
+def summarise(eps: list[Episode]) -> dict[str, float]:
+    steps = sum(e.steps for e in eps)
+    in_range = sum(e.in_range for e in eps)
+    return {
+        "rms_gap_m": math.sqrt(sum(e.sq_err for e in eps) / in_range) if in_range else math.nan,
+        "in_band": sum(e.in_band for e in eps) / steps,
+        "collision_rate": sum(e.collision for e in eps) / len(eps),
+        "lost_rate": sum(e.lost for e in eps) / len(eps),
+        "dduty": sum(e.dduty for e in eps) / steps,
+        "energy_j": sum(e.energy_j for e in eps) / len(eps),
+        "episodes": len(eps),
+    }
+
+
+def summarise_by_scenario(eps: list[Episode]) -> dict[str, dict[str, float]]:
+    out = {}
+    for sc in dict.fromkeys(e.scenario for e in eps):
+        out[sc] = summarise([e for e in eps if e.scenario == sc])
+    out["overall"] = summarise(eps)
+    return out
+
+
+# -- running the suite, possibly in parallel ------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _init_worker(agent_spec: str, env_cfg_json: str, agent_kw: dict) -> None:
+    from sonarfollow.agents.base import make_agent
+
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    cfg = EnvConfig.model_validate_json(env_cfg_json)
+    _WORKER["env"] = SonarFollowEnv(cfg)
+    _WORKER["agent"] = make_agent(agent_spec, cfg, **agent_kw)
+
+
+def _worker_episode(job: tuple[str, int]) -> Episode:
+    return run_episode(_WORKER["agent"], _WORKER["env"], *job)
+
+
+def run_suite(agent_spec: str, env_cfg: EnvConfig, seeds: int = 5, workers: int | None = None,
+              agent_kw: dict | None = None, progress: bool = True, desc: str | None = None) -> list[Episode]:
+    """Run every (scenario, seed) of the suite; results in suite order whatever the workers."""
+    jobs = suite(env_cfg, seeds)
+    agent_kw = agent_kw or {}
+    workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else workers
+    bar = tqdm(total=len(jobs), desc=desc or f"evaluate {agent_spec}", disable=not progress, leave=False)
+    try:
+        if workers <= 1 or len(jobs) < 8:
+            _init_worker(agent_spec, env_cfg.model_dump_json(), agent_kw)
+            eps = []
+            for job in jobs:
+                eps.append(_worker_episode(job))
+                bar.update()
+        else:
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                                     initargs=(agent_spec, env_cfg.model_dump_json(), agent_kw)) as pool:
+                eps = []
+                for ep in pool.map(_worker_episode, jobs, chunksize=max(1, len(jobs) // (4 * workers))):
+                    eps.append(ep)
+                    bar.update()
+    finally:
+        bar.close()
+        _WORKER.clear()
+    return eps
+
+
+# -- reporting -----------------------------------------------------------------------------------
+def _fmt(metric: str, v: float) -> str:
+    if metric in ("in_band", "collision_rate", "lost_rate"):
+        return f"{100 * v:.1f} %"
+    if metric == "energy_j":
+        return f"{v:.1f}"
+    return f"{v:.4f}" if metric == "dduty" else f"{v:.3f}"
+
+
+def markdown_table(by_scenario: dict[str, dict[str, float]]) -> str:
+    """Per-scenario table of one agent."""
+    head = "| scenario | " + " | ".join(HEADERS[m] for m in METRICS) + " |"
+    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    for sc, row in by_scenario.items():
+        name = f"**{sc}**" if sc == "overall" else sc
+        lines.append(f"| {name} | " + " | ".join(_fmt(m, row[m]) for m in METRICS) + " |")
+    return "\n".join(lines)
+
+
+def comparison_table(summaries: dict[str, dict[str, float]]) -> str:
+    """Overall metrics of several agents side by side (one row each)."""
+    head = "| agent | " + " | ".join(HEADERS[m] for m in METRICS) + " |"
+    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    for name, row in summaries.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(m, row[m]) for m in METRICS) + " |")
+    return "\n".join(lines)
+
+
+def write_results(eps: list[Episode], out_dir: str | Path, label: str, env_cfg: EnvConfig) -> dict:
+    from sonarfollow.agents import plots
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    by = summarise_by_scenario(eps)
+    data = {"agent": label, "metrics": by,
+            "episodes": [{k: v for k, v in e.__dict__.items() if k != "trace"} for e in eps]}
+    tmp = out / "metrics.json.tmp"
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(out / "metrics.json")
+    (out / "metrics.md").write_text(f"# {label}\n\n{markdown_table(by)}\n")
+    plots.gap_over_time(eps, env_cfg, out / "gap.png", title=label)
+    plots.trajectories(eps, out / "trajectories.png", title=label)
+    return by
+
+
+def evaluate(agent_spec: str, env_config: str | None = None, seeds: int = 5, workers: int | None = None,
+             out_dir: str | Path | None = None, label: str | None = None, agent_kw: dict | None = None) -> dict:
+    env_cfg = load_env_config(env_config)
+    label = label or agent_spec
+    eps = run_suite(agent_spec, env_cfg, seeds, workers, agent_kw)
+    out_dir = Path(out_dir or Path("results") / label.replace("/", "_").replace(":", "_"))
+    by = write_results(eps, out_dir, label, env_cfg)
+    print(f"{label}: {len(eps)} episodes ({seeds} seeds × {len(env_cfg.episode.scenarios)} scenarios)")
+    print(markdown_table(by))
+    print(f"results in {out_dir}/ (metrics.json, metrics.md, gap.png, trajectories.png)")
+    return by

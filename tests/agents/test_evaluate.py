@@ -1,0 +1,46 @@
+"""The evaluation suite: held-out seeds, metric arithmetic, determinism, outputs."""
+
+import json
+
+import pytest
+
+from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, Episode, evaluate, run_suite, suite,
+                                         summarise)
+from sonarfollow.envs.config import load_env_config
+
+
+def test_suite_seeds_are_held_out_and_cover_every_scenario():
+    cfg = load_env_config()
+    jobs = suite(cfg, 3)
+    assert len(jobs) == 3 * len(cfg.episode.scenarios)
+    assert {sc for sc, _ in jobs} == set(cfg.episode.scenarios)
+    assert min(s for _, s in jobs) >= EVAL_SEED_BASE
+    assert len({s for _, s in jobs}) == len(jobs)
+
+
+def test_summary_pools_episodes():
+    a = Episode("x", 1, steps=10, in_range=4, sq_err=0.04, in_band=5, collision=True, dduty=1.0, energy_j=2.0)
+    b = Episode("x", 2, steps=10, in_range=0, sq_err=0.0, in_band=0, lost=True, dduty=0.0, energy_j=4.0)
+    s = summarise([a, b])
+    assert s["rms_gap_m"] == pytest.approx(0.1)  # sqrt(0.04 / 4), only in-range steps count
+    assert s["in_band"] == pytest.approx(0.25)
+    assert s["collision_rate"] == 0.5 and s["lost_rate"] == 0.5
+    assert s["dduty"] == pytest.approx(0.05) and s["energy_j"] == pytest.approx(3.0)
+
+
+def test_suite_is_deterministic_serial_and_parallel():
+    cfg = load_env_config(overrides={"episode": {"duration_s": 3.0}})
+    a = run_suite("s-path", cfg, seeds=2, workers=1, progress=False)
+    b = run_suite("s-path", cfg, seeds=2, workers=2, progress=False)
+    assert [e.__dict__ for e in a] == [e.__dict__ for e in b]
+
+
+def test_evaluate_writes_json_markdown_and_plots(tmp_path):
+    env_yaml = tmp_path / "short.yaml"
+    env_yaml.write_text("episode:\n  duration_s: 2.0\n")
+    by = evaluate("s-path", str(env_yaml), seeds=1, workers=1, out_dir=tmp_path / "out")
+    data = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert data["metrics"]["overall"]["episodes"] == 7 == by["overall"]["episodes"]
+    assert "| **overall** |" in (tmp_path / "out" / "metrics.md").read_text()
+    for png in ("gap.png", "trajectories.png"):
+        assert (tmp_path / "out" / png).stat().st_size > 1000
