@@ -20,6 +20,20 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _train(args) -> int:
+    from sonarfollow.agents.train import train
+
+    overrides = {"total_timesteps": args.steps} if args.steps else None
+    train(args.config, args.resume, args.runs_dir, overrides=overrides)
+    return 0
+
+
+def _export(args) -> int:
+    from sonarfollow.export.export import main
+
+    return main(args.model, args.out, args.format, args.env_config)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sonarfollow", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -38,6 +52,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml")
     e.add_argument("--out", default=None, help="results folder (default results/<agent>)")
     e.set_defaults(func=_evaluate)
+
+    t = sub.add_parser("train", help="train PPO; writes a run folder under runs/")
+    t.add_argument("--config", default=None, help="training YAML (default configs/train/ppo.yaml)")
+    t.add_argument("--resume", default=None, metavar="RUN", help="continue a run folder from its checkpoint")
+    t.add_argument("--steps", type=int, default=None, help="override total_timesteps")
+    t.add_argument("--runs-dir", default="runs")
+    t.set_defaults(func=_train)
+
+    x = sub.add_parser("export", help="quantise the policy to int8 C arrays (or --format onnx)")
+    x.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
+    x.add_argument("--out", required=True, help="output folder (e.g. firmware/src/generated)")
+    x.add_argument("--format", choices=("c", "onnx"), default="c")
+    x.add_argument("--env-config", default=None)
+    x.set_defaults(func=_export)
     return p
 
 
@@ -47,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, FileNotFoundError, ValueError, RuntimeError) as exc:
         print(f"sonarfollow {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -18,8 +18,8 @@ class Agent(Protocol):
 
 
 def make_agent(spec: str, env_cfg, **kw) -> Agent:
-    """Build an agent from its command-line spec: ``s-path``, ``firmware``, ``int8:PATH`` or a
-    path to a trained policy (a run folder or a ``.zip``)."""
+    """Build an agent from its command-line spec: ``s-path``, ``firmware``, ``int8[:MODEL]``,
+    ``ppo``/``default`` (the shipped policy) or a trained model (a run folder or a ``.zip``)."""
     if spec == "s-path":
         from sonarfollow.agents.s_path import SPathAgent
 
@@ -28,10 +28,12 @@ def make_agent(spec: str, env_cfg, **kw) -> Agent:
         from sonarfollow.agents.firmware_agent import FirmwareAgent
 
         return FirmwareAgent(env_cfg, **kw)
-    if spec.startswith("int8:"):
+    if spec == "ppo":
+        spec = "default"
+    if spec.startswith("int8"):
         from sonarfollow.export.quantize import Int8Agent
 
-        return Int8Agent.from_model(spec[5:] or None, env_cfg, **kw)
+        return Int8Agent.from_model(spec[5:] or None, env_cfg, **kw)  # "int8" or "int8:MODEL"
     from sonarfollow.agents.ppo import PolicyAgent
 
     return PolicyAgent.load(spec, **kw)

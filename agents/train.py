@@ -1,0 +1,347 @@
+"""``sonarfollow train``: PPO (stable-baselines3) on SonarFollow-v0.
+
+Thin by design: the algorithm is SB3's; this module is configuration, env construction, the
+behaviour-cloning warm start from the S-path controller, callbacks (progress, periodic
+evaluation on the suite's held-out seeds with best-model keeping, atomic checkpoints) and the
+run folder ``runs/{env}__{config}__{seed}__{time}/``::
+
+    config.yaml        the training config as run (plus the env config it resolved to)
+    meta.json          commit, seed, timings, steps done, best score
+    tb/                TensorBoard logs
+    checkpoints/       latest.zip + state.json, written atomically every interval
+    best_model.zip     best on the fast evaluation subset
+    final_model.zip
+    report.md          full suite: the policy next to the S-path controller
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import yaml
+from pydantic import Field, model_validator
+from tqdm import tqdm
+
+from sonarfollow.agents.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
+from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, comparison_table, markdown_table, run_suite,
+                                         summarise, summarise_by_scenario, write_results)
+from sonarfollow.envs import ENV_ID
+from sonarfollow.envs.config import CONFIG_DIR, EnvConfig, _Strict, load_env_config, read_yaml, validate
+
+DEFAULT_TRAIN_CONFIG = CONFIG_DIR / "train" / "ppo.yaml"
+
+
+class PolicyConfig(_Strict):
+    actor: tuple[int, ...]
+    critic: tuple[int, ...]
+    log_std_init: float
+
+    @model_validator(mode="after")
+    def _exportable(self) -> "PolicyConfig":
+        if len(self.actor) > MAX_HIDDEN_LAYERS or any(not 1 <= w <= MAX_WIDTH for w in self.actor):
+            raise ValueError(f"actor {list(self.actor)}: the int8 export takes at most {MAX_HIDDEN_LAYERS} "
+                             f"hidden layers of 1..{MAX_WIDTH} units")
+        if not self.critic or any(w < 1 for w in self.critic):
+            raise ValueError("critic needs at least one hidden layer of positive width")
+        return self
+
+
+class PPOParams(_Strict):
+    learning_rate: float = Field(gt=0)
+    n_steps: int = Field(ge=8)
+    batch_size: int = Field(ge=8)
+    n_epochs: int = Field(ge=1)
+    gamma: float = Field(gt=0, le=1)
+    gae_lambda: float = Field(gt=0, le=1)
+    clip_range: float = Field(gt=0)
+    ent_coef: float = Field(ge=0)
+    vf_coef: float = Field(ge=0)
+    max_grad_norm: float = Field(gt=0)
+
+
+class BCConfig(_Strict):
+    enabled: bool
+    episodes: int = Field(ge=1)
+    epochs: int = Field(ge=1)
+    learning_rate: float = Field(gt=0)
+    critic_warmup_steps: int = Field(ge=0)
+    """PPO steps with the cloned actor frozen, so the critic learns its values first."""
+
+
+class EvalConfig(_Strict):
+    interval_steps: int = Field(ge=1)
+    seeds: int = Field(ge=1)
+    final_seeds: int = Field(ge=1)
+
+
+class TrainConfig(_Strict):
+    seed: int = Field(ge=0, lt=EVAL_SEED_BASE // 1000)
+    total_timesteps: int = Field(ge=1)
+    n_envs: int = Field(ge=1, le=64)
+    env_config: str | None = None
+    policy: PolicyConfig
+    ppo: PPOParams
+    behaviour_cloning: BCConfig
+    eval: EvalConfig
+    checkpoint_interval_steps: int = Field(ge=1)
+
+
+def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> TrainConfig:
+    from sonarfollow.envs.config import deep_merge
+
+    path = Path(path or DEFAULT_TRAIN_CONFIG)
+    data = read_yaml(path)
+    if overrides:
+        data = deep_merge(data, overrides)
+    return validate(TrainConfig, data, str(path))
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+                              cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _atomic_save(model, path: Path) -> None:
+    tmp = path.with_name(path.stem + ".tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
+
+
+def _atomic_json(data: dict, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def score(summary: dict) -> float:
+    """Single number to pick the best model: lower gap error, no collisions, no lost target."""
+    rms = summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
+    return -rms - 1.0 * summary["collision_rate"] - 0.3 * summary["lost_rate"]
+
+
+# -- behaviour cloning ------------------------------------------------------------------------------
+def collect_s_path(env_cfg: EnvConfig, episodes: int, seed: int):
+    from sonarfollow.agents.s_path import SPathAgent
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    env = SonarFollowEnv(env_cfg)
+    agent = SPathAgent.from_config(env_cfg)
+    names = env_cfg.episode.scenarios
+    obs_l, act_l = [], []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=500_000 + 1000 * seed + k, options={"scenario": names[k % len(names)]})
+        agent.reset()
+        done = False
+        while not done:
+            a = agent.act(obs)
+            obs_l.append(obs)
+            act_l.append(a)
+            obs, _, term, trunc, _ = env.step(a)
+            done = term or trunc
+    return np.asarray(obs_l, np.float32), np.asarray(act_l, np.float32)
+
+
+def behaviour_clone(model, obs: np.ndarray, act: np.ndarray, cfg: BCConfig, seed: int) -> float:
+    import torch
+
+    pol = model.policy
+    params = list(pol.mlp_extractor.policy_net.parameters()) + list(pol.action_net.parameters())
+    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
+    x, y = torch.as_tensor(obs), torch.as_tensor(act)
+    gen = torch.Generator().manual_seed(seed)
+    loss_v = math.nan
+    for _ in range(cfg.epochs):
+        perm = torch.randperm(len(x), generator=gen)
+        for i in range(0, len(x), 256):
+            idx = perm[i:i + 256]
+            mean = pol.action_net(pol.mlp_extractor.forward_actor(x[idx]))
+            loss = torch.mean((mean - y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            loss_v = float(loss.detach())
+    return loss_v
+
+
+# -- callbacks -------------------------------------------------------------------------------------
+def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, total: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sonarfollow.agents.ppo import PolicyAgent
+
+    class TrainCallback(BaseCallback):
+        def _actor_params(self):
+            pol = self.model.policy
+            return [*pol.mlp_extractor.policy_net.parameters(), *pol.action_net.parameters(), pol.log_std]
+
+        def _freeze_actor(self, frozen: bool) -> None:
+            for p in self._actor_params():
+                p.requires_grad_(not frozen)
+
+        def _on_training_start(self) -> None:
+            self.warmup_until = state.setdefault("warmup_until", cfg.behaviour_cloning.critic_warmup_steps
+                                                 if cfg.behaviour_cloning.enabled else 0)
+            self._freeze_actor(self.num_timesteps < self.warmup_until)
+            self.bar = tqdm(total=total, initial=self.num_timesteps, desc="train", unit="step", smoothing=0.05)
+            self.next_eval = state.get("next_eval", cfg.eval.interval_steps)
+            self.next_ckpt = state.get("next_ckpt", cfg.checkpoint_interval_steps)
+            self.last = self.num_timesteps
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.num_timesteps - self.last)
+            self.last = self.num_timesteps
+            if self.num_timesteps >= self.warmup_until and not self._actor_params()[0].requires_grad:
+                self._freeze_actor(False)
+            if self.num_timesteps >= self.next_eval:
+                self.next_eval += cfg.eval.interval_steps
+                self._evaluate()
+            if self.num_timesteps >= self.next_ckpt:
+                self.next_ckpt += cfg.checkpoint_interval_steps
+                self._checkpoint()
+            return True
+
+        def _evaluate(self) -> None:
+            agent = PolicyAgent(actor_from_sb3_policy(self.model.policy))
+            eps = run_suite_with(agent, env_cfg, cfg.eval.seeds)
+            s = summarise(eps)
+            sc = score(s)
+            self.logger.record("eval/score", sc)
+            self.logger.record("eval/rms_gap_m", s["rms_gap_m"])
+            self.logger.record("eval/collision_rate", s["collision_rate"])
+            self.logger.record("eval/lost_rate", s["lost_rate"])
+            state.setdefault("curve", []).append([self.num_timesteps, sc, s["rms_gap_m"]])
+            if sc > state.get("best_score", -math.inf):
+                state["best_score"] = sc
+                state["best_step"] = self.num_timesteps
+                _atomic_save(self.model, run_dir / "best_model.zip")
+            self.bar.set_postfix(score=f"{sc:.3f}", best=f"{state['best_score']:.3f}", rms=f"{s['rms_gap_m']:.3f}")
+
+        def _checkpoint(self) -> None:
+            ck = run_dir / "checkpoints"
+            ck.mkdir(exist_ok=True)
+            _atomic_save(self.model, ck / "latest.zip")
+            state.update(num_timesteps=self.num_timesteps, next_eval=self.next_eval, next_ckpt=self.next_ckpt)
+            _atomic_json(state, ck / "state.json")
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return TrainCallback()
+
+
+def run_suite_with(agent, env_cfg: EnvConfig, seeds: int):
+    """The suite's episodes for an in-memory agent (serial: it runs inside the training loop)."""
+    from sonarfollow.agents.evaluate import run_episode, suite
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    env = SonarFollowEnv(env_cfg)
+    return [run_episode(agent, env, sc, sd) for sc, sd in suite(env_cfg, seeds)]
+
+
+# -- the command -----------------------------------------------------------------------------------
+def train(config: str | Path | None = None, resume: str | Path | None = None, runs_dir: str | Path = "runs",
+          overrides: dict | None = None, final_eval: bool = True, workers: int | None = None) -> Path:
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    t_start = time.time()
+    state: dict = {}
+    if resume is not None:
+        run_dir = Path(resume)
+        if not (run_dir / "config.yaml").is_file():
+            raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
+        saved = yaml.safe_load((run_dir / "config.yaml").read_text())
+        cfg = validate(TrainConfig, saved["train"], str(run_dir / "config.yaml"))
+        env_cfg = validate(EnvConfig, saved["env"], str(run_dir / "config.yaml"))
+        state_path = run_dir / "checkpoints" / "state.json"
+        if not state_path.is_file():
+            raise FileNotFoundError(f"{run_dir} has no checkpoint to resume from")
+        state = json.loads(state_path.read_text())
+        meta = json.loads((run_dir / "meta.json").read_text())
+    else:
+        cfg = load_train_config(config, overrides)  # validated before anything is built
+        env_cfg = load_env_config(cfg.env_config)
+        stem = Path(config or DEFAULT_TRAIN_CONFIG).stem
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir = Path(runs_dir) / f"{ENV_ID}__{stem}__{cfg.seed}__{stamp}"
+        run_dir.mkdir(parents=True, exist_ok=False)
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(
+            {"train": cfg.model_dump(mode="json"), "env": env_cfg.model_dump(mode="json")}, sort_keys=False))
+        meta = {"commit": _git_commit(), "seed": cfg.seed, "started": stamp, "train_seconds": 0.0}
+
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    vec_cls = SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv
+    vec_kw = {"start_method": "fork"} if vec_cls is SubprocVecEnv else {}
+    venv = make_vec_env(SonarFollowEnv, n_envs=cfg.n_envs, seed=cfg.seed * 1000 + state.get("resumes", 0) * 100,
+                        env_kwargs={"config": env_cfg}, vec_env_cls=vec_cls, vec_env_kwargs=vec_kw)
+    try:
+        if resume is not None:
+            model = PPO.load(run_dir / "checkpoints" / "latest.zip", env=venv, device="cpu",
+                             tensorboard_log=str(run_dir / "tb"))
+            state["resumes"] = state.get("resumes", 0) + 1
+        else:
+            p = cfg.ppo
+            model = PPO("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0,
+                        tensorboard_log=str(run_dir / "tb"),
+                        policy_kwargs={"net_arch": {"pi": list(cfg.policy.actor), "vf": list(cfg.policy.critic)},
+                                       "activation_fn": torch.nn.ReLU, "log_std_init": cfg.policy.log_std_init},
+                        **p.model_dump())
+            if cfg.behaviour_cloning.enabled:
+                obs, act = collect_s_path(env_cfg, cfg.behaviour_cloning.episodes, cfg.seed)
+                loss = behaviour_clone(model, obs, act, cfg.behaviour_cloning, cfg.seed)
+                meta["bc"] = {"samples": len(obs), "final_mse": loss}
+                print(f"behaviour cloning: {len(obs)} S-path samples, final MSE {loss:.4f}")
+        remaining = cfg.total_timesteps - model.num_timesteps
+        cb = _make_callback(run_dir, cfg, env_cfg, state, cfg.total_timesteps)
+        t0 = time.time()
+        if remaining > 0:
+            model.learn(remaining, callback=cb, reset_num_timesteps=False, tb_log_name="ppo")
+        meta["train_seconds"] = meta.get("train_seconds", 0.0) + (time.time() - t0)
+        _atomic_save(model, run_dir / "final_model.zip")
+        if not (run_dir / "best_model.zip").exists():
+            _atomic_save(model, run_dir / "best_model.zip")
+    finally:
+        venv.close()
+    meta.update(steps=model.num_timesteps, best_score=state.get("best_score"), best_step=state.get("best_step"),
+                curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start)
+    _atomic_json(meta, run_dir / "meta.json")
+    if final_eval:
+        report(run_dir, env_cfg, cfg.eval.final_seeds, workers)
+    return run_dir
+
+
+def report(run_dir: Path, env_cfg: EnvConfig, seeds: int, workers: int | None = None) -> dict:
+    """Full suite: the run's best policy next to the S-path controller, in evaluate's format."""
+    best = str(run_dir / "best_model.zip")
+    policy_eps = run_suite(best, env_cfg, seeds, workers, desc="evaluate policy")
+    base_eps = run_suite("s-path", env_cfg, seeds, workers, desc="evaluate s-path")
+    by_pol = write_results(policy_eps, run_dir / "eval" / "ppo", "ppo", env_cfg)
+    by_base = write_results(base_eps, run_dir / "eval" / "s-path", "s-path", env_cfg)
+    meta = json.loads((run_dir / "meta.json").read_text())
+    table = comparison_table({"s-path": by_base["overall"], "ppo": by_pol["overall"]})
+    text = (f"# Training report: {run_dir.name}\n\n"
+            f"commit `{meta['commit']}`, seed {meta['seed']}, {meta['steps']} steps, "
+            f"training {meta['train_seconds']:.0f} s\n\n## Full suite ({seeds} seeds x "
+            f"{len(env_cfg.episode.scenarios)} scenarios)\n\n{table}\n\n## PPO per scenario\n\n"
+            f"{markdown_table(by_pol)}\n\n## S-path per scenario\n\n{markdown_table(by_base)}\n")
+    (run_dir / "report.md").write_text(text)
+    print(table)
+    print(f"report: {run_dir / 'report.md'}")
+    meta["final"] = {"ppo": by_pol["overall"], "s-path": by_base["overall"]}
+    _atomic_json(meta, run_dir / "meta.json")
+    return meta["final"]

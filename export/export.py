@@ -1,0 +1,157 @@
+"""``sonarfollow export``: the trained actor as an int8 C header for the Uno, or as ONNX.
+
+Everything is computed and checked in memory first (architecture, quantisation, the Uno's
+budget); files are then written to temporaries and renamed into place, so a refusal or a
+failure leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from sonarfollow.agents.actor import ActorMLP, ModelError, load_actor
+from sonarfollow.agents.ppo import resolve_model
+from sonarfollow.envs.config import load_env_config
+from sonarfollow.export.cgen import HEADER_NAME, render_header
+from sonarfollow.export.quantize import (PWM_MAX, QuantModel, calibration_observations, forward_int,
+                                         input_spec_for, quantize)
+
+UNO_FLASH_B = 32_256
+"""Flash of the ATmega328P less the 0.5 KB bootloader."""
+UNO_SRAM_B = 2_048
+POLICY_FLASH_BUDGET_B = 8_192
+"""Flash the model data may take: a quarter of the Uno, leaving room for the firmware."""
+POLICY_SRAM_BUDGET_B = 256
+"""SRAM the inference buffers may take on the stack: an eighth of the Uno."""
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def check_budget(q: QuantModel) -> None:
+    flash, sram = q.flash_bytes(), q.sram_bytes()
+    if flash > POLICY_FLASH_BUDGET_B:
+        raise ModelError(f"the model needs {flash} B of flash; the Uno budget for the policy is "
+                         f"{POLICY_FLASH_BUDGET_B} B (of {UNO_FLASH_B} B): train a smaller actor")
+    if sram > POLICY_SRAM_BUDGET_B:
+        raise ModelError(f"the model needs {sram} B of SRAM for inference; the Uno budget is "
+                         f"{POLICY_SRAM_BUDGET_B} B (of {UNO_SRAM_B} B)")
+
+
+def action_error(actor: ActorMLP, q: QuantModel, obs: np.ndarray) -> dict[str, float]:
+    """Float vs int8 duty error over observations (duty units, [−1, 1])."""
+    f = actor.act(obs)
+    i = forward_int(q, q.inputs.ints_from_obs(obs)) / PWM_MAX
+    err = np.abs(f - i)
+    return {"max": float(err.max()), "mean": float(err.mean()), "n": int(len(obs))}
+
+
+def random_observations(q: QuantModel, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    spec = q.inputs
+    ticks = rng.integers(0, spec.max_ticks + 200, size=(n, spec.n_ranges))
+    ranges = np.where((ticks == 0) | (ticks >= spec.max_ticks), spec.max_ticks, ticks) / spec.max_ticks
+    acts = rng.integers(-PWM_MAX, PWM_MAX + 1, size=(n, spec.n_actions)) / PWM_MAX
+    return np.concatenate([ranges, acts], axis=1).astype(np.float32)
+
+
+def _write_atomic(files: dict[Path, str | bytes]) -> None:
+    for path, content in files.items():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(content.encode() if isinstance(content, str) else content)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
+def build_c_export(model: str | Path | None = None, env_config: str | None = None):
+    """Quantise and render, all in memory: (QuantModel, header text, metadata)."""
+    path = resolve_model(model)
+    actor = load_actor(path)
+    env_cfg = load_env_config(env_config)
+    calib = calibration_observations(actor, env_cfg)
+    q = quantize(actor, input_spec_for(env_cfg), calib)
+    check_budget(q)
+    sha = _sha256(path)
+    header = render_header(q, "sonarfollow export", sha, str(path))
+    meta = {
+        "model": str(path), "model_sha256": sha, "actor_digest": actor.digest(), "sizes": q.sizes,
+        "flash_bytes": q.flash_bytes(), "sram_bytes": q.sram_bytes(), "act_scales": q.act_scales,
+        "max_ticks": q.inputs.max_ticks, "action_gain": q.inputs.action_gain,
+        "error_rollouts": action_error(actor, q, calib),
+        "error_random": action_error(actor, q, random_observations(q, 10_000, 0)),
+    }
+    return q, header, meta
+
+
+def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | None = None) -> dict:
+    q, header, meta = build_c_export(model, env_config)
+    out = Path(out_dir)
+    _write_atomic({out / HEADER_NAME: header, out / "policy.json": json.dumps(meta, indent=2) + "\n"})
+    return meta
+
+
+def export_onnx(model: str | Path | None, out_dir: str | Path) -> dict:
+    import torch
+
+    path = resolve_model(model)
+    actor = load_actor(path)
+    layers: list[torch.nn.Module] = []
+    for i, (w, b) in enumerate(zip(actor.weights, actor.biases)):
+        lin = torch.nn.Linear(w.shape[1], w.shape[0])
+        lin.weight.data = torch.as_tensor(w)
+        lin.bias.data = torch.as_tensor(b)
+        layers.append(lin)
+        if i < len(actor.weights) - 1:
+            layers.append(torch.nn.ReLU())
+    layers.append(torch.nn.Hardtanh(-1.0, 1.0))
+    net = torch.nn.Sequential(*layers).eval()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp_path = Path(tmp) / "policy.onnx"
+        torch.onnx.export(net, torch.zeros(1, actor.sizes[0]), str(tmp_path), input_names=["obs"],
+                          output_names=["duty"], dynamic_axes={"obs": {0: "batch"}, "duty": {0: "batch"}},
+                          dynamo=False)
+        err = check_onnx(tmp_path, actor)
+        data = tmp_path.read_bytes()
+    meta = {"model": str(path), "model_sha256": _sha256(path), "onnx_max_abs_error": err}
+    _write_atomic({out / "policy.onnx": data, out / "policy_onnx.json": json.dumps(meta, indent=2) + "\n"})
+    return meta
+
+
+def check_onnx(path: Path, actor: ActorMLP, n: int = 1000) -> float:
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    x = np.random.default_rng(0).uniform(-1, 1, (n, actor.sizes[0])).astype(np.float32)
+    got = sess.run(None, {"obs": x})[0]
+    err = float(np.abs(got - actor.act(x)).max())
+    if err > 1e-5:
+        raise ModelError(f"the ONNX export disagrees with the actor by {err}")
+    return err
+
+
+def main(model: str | None, out: str, fmt: str, env_config: str | None) -> int:
+    if fmt == "onnx":
+        meta = export_onnx(model, out)
+        print(f"wrote {out}/policy.onnx (onnxruntime max |error| {meta['onnx_max_abs_error']:.2e})")
+        return 0
+    meta = export_c(model, out, env_config)
+    er, ed = meta["error_rollouts"], meta["error_random"]
+    print(f"wrote {out}/{HEADER_NAME} and policy.json: layers {' -> '.join(map(str, meta['sizes']))}, "
+          f"{meta['flash_bytes']} B flash, {meta['sram_bytes']} B SRAM buffers")
+    print(f"float vs int8 duty error: rollouts ({er['n']}) max {er['max']:.4f} mean {er['mean']:.5f}; "
+          f"random ({ed['n']}) max {ed['max']:.4f} mean {ed['mean']:.5f}")
+    return 0
