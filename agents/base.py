@@ -14,7 +14,10 @@ class Agent(Protocol):
         """Forget internal state at the start of an episode."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The action (left, right duty in [−1, 1]) for one observation."""
+        """The action (left, right duty in [−1, 1]) for one observation.
+
+        An agent may also define ``observe(info)``, called with the env's info before each
+        ``act`` (the firmware agent takes the raw echo widths from it)."""
 
 
 def make_agent(spec: str, env_cfg, **kw) -> Agent:

@@ -64,11 +64,14 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
     lost_steps = int(round(LOST_AFTER_S / cfg.timing.control_period_s))
     obs, info = env.reset(seed=seed, options={"scenario": scenario})
     agent.reset()
+    observe = getattr(agent, "observe", None)  # agents that need more than the observation
     ep = Episode(scenario, seed)
     tr = {k: [] for k in ("t", "gap", "visible", "fx", "fy", "lx", "ly", "dl", "dr")}
     seen, unseen_run, prev = False, 0, np.zeros(2)
     done = False
     while not done:
+        if observe is not None:
+            observe(info)
         action = np.clip(np.asarray(agent.act(obs), dtype=np.float64), -1, 1)
         obs, _, term, trunc, info = env.step(action)
         done = term or trunc

@@ -140,6 +140,7 @@ class WorldConfig(_Strict):
 class RewardConfig(_Strict):
     safety_distance_m: float = Pos
     band_m: float = Pos
+    gap_scale_m: float = Pos
     gap: float = Field(ge=0)
     in_band: float = Field(ge=0)
     bearing: float = Field(ge=0)

@@ -70,13 +70,18 @@ class SonarPair:
     def range_to_ticks_nominal(self, range_m: float) -> int:
         return int(range_m * 100.0 * self.cfg.us_per_cm / self.cfg.echo_tick_us)
 
-    def path_to_ticks(self, path_m: float, temperature_c: float) -> int:
-        """Echo pulse width in ticks for a round-trip acoustic path; NO_ECHO past the range."""
-        width_us = path_m / speed_of_sound_m_s(temperature_c) * 1e6
+    def width_to_ticks(self, width_us: float) -> int:
+        """What the firmware reads for an echo pulse of ``width_us``; NO_ECHO past the range."""
+        if not math.isfinite(width_us):
+            return NO_ECHO
         ticks = int(width_us / self.cfg.echo_tick_us)  # the timer counts whole ticks
         if ticks > self.max_ticks or ticks <= 0:
             return NO_ECHO
         return ticks
+
+    def path_to_ticks(self, path_m: float, temperature_c: float) -> int:
+        """Echo pulse width in ticks for a round-trip acoustic path; NO_ECHO past the range."""
+        return self.width_to_ticks(path_m / speed_of_sound_m_s(temperature_c) * 1e6)
 
     # -- geometry ----------------------------------------------------------------------------
     def sensor_pose(self, body: pymunk.Body, index: int) -> tuple[float, float, float]:
@@ -108,21 +113,23 @@ class SonarPair:
                 best, best_pt = d, (hit.point.x, hit.point.y)
         return Echo(best, best_pt, sees)
 
-    def reading(self, echo: Echo, noise: float, dropout_u: float, temperature_c: float,
-                noise_std_m: float, other: Echo | None = None, own_pos=None) -> int:
-        """Turn a noise-free echo into the integer the firmware reads.
+    def echo_width_us(self, echo: Echo, noise: float, dropout_u: float, temperature_c: float,
+                      noise_std_m: float, other: Echo | None = None, own_pos=None) -> float:
+        """The echo pulse the module puts out for a noise-free echo [µs]; inf for none.
 
         ``noise`` is a standard normal draw, ``dropout_u`` a uniform draw; ``other`` is the
-        other module's echo when both fire together (crosstalk).
+        other module's echo when both fire together (crosstalk). The firmware's reading is
+        :meth:`width_to_ticks` of this.
         """
         cfg = self.cfg
         if dropout_u < cfg.dropout_prob:
-            return NO_ECHO
+            return math.inf
         path = 2.0 * echo.range_m
         if other is not None and other.point is not None and own_pos is not None:
             cross = other.range_m + math.hypot(other.point[0] - own_pos[0], other.point[1] - own_pos[1])
             path = min(path, cross)
         if math.isinf(path):
-            return NO_ECHO
+            return math.inf
         path = max(path + 2.0 * noise * noise_std_m, 2.0 * cfg.min_range_m)
-        return self.path_to_ticks(path, temperature_c)
+        width = path / speed_of_sound_m_s(temperature_c) * 1e6
+        return width if width <= (self.max_ticks + 1) * cfg.echo_tick_us else math.inf

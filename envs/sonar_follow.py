@@ -53,7 +53,8 @@ class SonarFollowEnv(gym.Env):
     Named terms, each weighted by ``reward.<name>`` and returned in ``info["rewards"]`` (the
     already weighted values; the step reward is their sum):
 
-    * ``gap``: −min(|gap − d_safe|, 1) while the leader is visible, −1 otherwise
+    * ``gap``: 1 − min(|gap − d_safe| / ``gap_scale_m``, 1) while the leader is visible, else 0
+      (positive, so that ending the episode by a collision never pays)
     * ``in_band``: +1 while |gap − d_safe| ≤ ``band_m`` (5 cm)
     * ``bearing``: −min(|bearing| / half cone, 1) while visible
     * ``collision``: −1 on contact with the leader, a wall or an obstacle
@@ -71,7 +72,7 @@ class SonarFollowEnv(gym.Env):
 
     ## Info
     ``rewards`` (dict), ``gap_m``, ``bearing_rad``, ``collision``, ``leader_visible``,
-    ``ticks`` (raw readings), ``energy_j``, ``follower_pose``, ``leader_pose``, ``scenario``,
+    ``ticks`` (raw readings), ``echo_us`` (the echo pulse widths behind them), ``energy_j``, ``follower_pose``, ``leader_pose``, ``scenario``,
     ``t_s``.
 
     ## Arguments
@@ -113,6 +114,7 @@ class SonarFollowEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.max_steps = self.cfg.max_episode_steps
         self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
+        self._gap_scale = self.cfg.reward.gap_scale_m
         rw = self.cfg.reward
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort)
         self.world: World | None = None
@@ -179,7 +181,7 @@ class SonarFollowEnv(gym.Env):
         vis = res.leader_visible
         bearing = abs(bearing)
         return {
-            "gap": -w_gap * (min(err, 1.0) if vis else 1.0),
+            "gap": w_gap * (1.0 - min(err / self._gap_scale, 1.0) if vis else 0.0),
             "in_band": w_band * (1.0 if vis and err <= self.cfg.reward.band_m else 0.0),
             "bearing": -w_bear * (min(bearing / self._half_cone, 1.0) if vis else 1.0),
             "collision": -w_coll * (1.0 if res.collided else 0.0),
@@ -196,6 +198,7 @@ class SonarFollowEnv(gym.Env):
             "collision": res.collided,
             "leader_visible": res.leader_visible,
             "ticks": res.ticks,
+            "echo_us": res.echo_us,
             "energy_j": res.energy_j,
             "follower_pose": w.follower_pose(),
             "leader_pose": w.leader_pose(),

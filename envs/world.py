@@ -36,6 +36,9 @@ class PeriodResult:
     """Electrical energy drawn by both motors during the period [J]."""
     leader_visible: bool
     """Some ray of either sonar reached the leader first (noise-free geometry)."""
+    echo_us: tuple[float, float]
+    """The (left, right) echo pulse widths behind ``ticks`` [µs], inf for none: what a
+    pin-level model of the modules (the firmware-in-the-loop harness) puts out."""
 
 
 @dataclass(frozen=True)
@@ -178,23 +181,24 @@ class World:
         self._touched = self.contacts > 0
         energy = 0.0
         together = self.cfg.sonar.fire_together
-        ticks = [0, 0]
+        widths = [math.inf, math.inf]
         visible = False
         for k in range(self.substeps):
             if k == 0 and together:
                 e = (sonar.cast(space, body, 0, lshape), sonar.cast(space, body, 1, lshape))
                 for i in (0, 1):
                     pos = sonar.sensor_pose(body, i)[:2]
-                    ticks[i] = sonar.reading(e[i], noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m,
-                                             other=e[1 - i], own_pos=pos)
+                    widths[i] = sonar.echo_width_us(e[i], noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m,
+                                                    other=e[1 - i], own_pos=pos)
                 visible = e[0].sees_leader or e[1].sees_leader
             elif not together and (k == 0 or k == half):
                 i = 0 if k == 0 else 1
                 e = sonar.cast(space, body, i, lshape)
-                ticks[i] = sonar.reading(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
+                widths[i] = sonar.echo_width_us(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
                 visible = visible or e.sees_leader
             energy += self.step_physics(duty_l, duty_r)
-        return PeriodResult((ticks[0], ticks[1]), self._touched or self.contacts > 0, energy, visible)
+        ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
+        return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]))
 
     def place_leader(self, x: float, y: float, theta: float = 0.0) -> None:
         """Move the leader (tests and tools); the spatial index follows at once."""

@@ -27,16 +27,15 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * source model: {model_path}",
         f" * model sha256: {model_sha256}",
         f" * actor digest: {q.source_digest}",
-        f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights, int32 biases, uint8 activations,",
+        f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128), int32 biases,",
+        " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (ticks, prev PWM * action gain), output PWM.",
         f" * flash (model data): {q.flash_bytes()} B; SRAM (inference buffers): {q.sram_bytes()} B */",
         "#ifndef SF_POLICY_DATA_H",
         "#define SF_POLICY_DATA_H",
         "",
-        "#include <stdint.h>",
-        "",
-        '#include "sf_mlp.h"',
-        '#include "sf_pgm.h"',
+        "/* Dimensions for any includer; the arrays and the forward pass only where",
+        " * SF_POLICY_DATA_IMPL is defined (sf_policy.c), after sf_mlp.h and sf_pgm.h. */",
         "",
         f'#define SF_POLICY_SHA256 "{model_sha256[:16]}"',
         f"#define SF_POLICY_N_IN {sizes[0]}",
@@ -50,8 +49,9 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"#define SF_POLICY_N_GOLDEN {len(q.golden_in)}",
         "",
     ]
+    out.append("#ifdef SF_POLICY_DATA_IMPL\n")
     for i, l in enumerate(q.layers):
-        out.append(_array("int8_t", f"sf_w{i}", l.w))
+        out.append(_array("uint8_t", f"sf_w{i}", l.w.astype(np.int16) + 128))  # offset binary
         out.append(_array("int32_t", f"sf_b{i}", l.b, per_line=8))
         out.append(_array("uint8_t", f"sf_s{i}", l.shift))
     out.append("static const sf_layer_t sf_layers[SF_POLICY_N_LAYERS] = {")
@@ -76,5 +76,6 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
             body.append("    sf_dense_u8_i16(&sf_layers[1], a, out);")
     body.append("}")
     out.append("\n".join(body))
+    out.append("\n#endif /* SF_POLICY_DATA_IMPL */")
     out.append("\n#endif /* SF_POLICY_DATA_H */\n")
     return "\n".join(out)

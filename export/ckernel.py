@@ -14,7 +14,7 @@ from sonarfollow.export.cgen import HEADER_NAME, render_header
 from sonarfollow.export.quantize import QuantModel
 
 FIRMWARE = Path(__file__).resolve().parent.parent / "firmware"
-SRC = FIRMWARE / "src"
+SRC = FIRMWARE / "sonarfollow" / "src"
 HOST = FIRMWARE / "host"
 WARN = ["-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Werror"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
@@ -44,7 +44,8 @@ def build(q: QuantModel, out: Path, kind: str = "shared", sanitize: bool = False
     else:
         target, extra = out / "sf_policy_cli", []
         srcs.append(HOST / "sf_policy_cli.c")
-    cmd = [compiler(), *flags, *extra, f"-I{out}", f"-I{SRC}", *map(str, srcs), "-o", str(target)]
+    data = f'-DSF_POLICY_DATA="{out / HEADER_NAME}"'
+    cmd = [compiler(), *flags, *extra, data, f"-I{SRC}", *map(str, srcs), "-o", str(target)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"compiling the C kernel failed:\n{' '.join(cmd)}\n{res.stderr}")

@@ -10,9 +10,10 @@ The arithmetic (the C kernel in ``firmware/src/policy.c`` does exactly this):
 * **Weights** are int8, symmetric, one scale per output channel; **biases** int32 in the
   accumulator's units.
 * **Accumulators** are int32. Requantisation to the next layer is a **rounding right shift**
-  (``(acc + 2^(s−1)) >> s``, per channel): each channel's weight scale is chosen as a power of
-  two times (output scale / input scale), which costs at most one bit of weight precision and
-  makes requantisation a shift — no multiply, no int64 (which goes through libgcc on AVR).
+  per channel, ``(acc + 2^(s−1)) >> s``, with the half-step folded into the bias, so the kernel
+  shifts only: each channel's weight scale is chosen as a power of two times its output scale,
+  which costs at most one bit of weight precision and makes requantisation a shift — no
+  multiply, no int64 (which goes through libgcc on AVR).
 * **Activations** are uint8 after ReLU, [0, 255], one scale per unit, calibrated (maximum)
   on rollouts of the float policy on the evaluation scenarios (seeds apart from the suite's);
   each unit's scale is folded into the next layer's weight columns.
@@ -117,9 +118,7 @@ def forward_int(q: QuantModel, x: np.ndarray) -> np.ndarray:
         acc = a @ layer.w.astype(np.int64).T + layer.b.astype(np.int64)
         if np.any(np.abs(acc) > INT32_MAX):
             raise OverflowError("int32 accumulator overflow (the export's bound check should prevent this)")
-        s = layer.shift.astype(np.int64)
-        rnd = np.where(s > 0, np.left_shift(1, np.maximum(s - 1, 0)), 0)
-        a = np.clip(np.right_shift(acc + rnd, s), layer.lo, layer.hi)
+        a = np.clip(np.right_shift(acc, layer.shift.astype(np.int64)), layer.lo, layer.hi)
     return a
 
 
@@ -158,7 +157,9 @@ def quantize(actor: ActorMLP, spec: InputSpec, calib_obs: np.ndarray, n_golden: 
         shift = np.clip(np.floor(np.log2(127.0 * s_out / row_max)), 0, MAX_SHIFT).astype(np.int64)
         sw = np.ldexp(s_out, -shift)
         wq = np.clip(np.rint(w / sw[:, None]), -127, 127).astype(np.int8)
-        bq = np.rint(b / sw)
+        # the rounding half-step of the requantisation shift is folded into the bias, so the
+        # kernel's requantisation is a plain arithmetic shift: floor((acc + 2^(s-1)) / 2^s)
+        bq = np.rint(b / sw) + np.where(shift > 0, np.ldexp(1.0, np.maximum(shift - 1, 0)), 0.0)
         if np.any(np.abs(bq) > INT32_MAX // 2):
             raise ModelError(f"layer {i}: a bias does not fit the int32 accumulator")
         lo, hi = (-PWM_MAX, PWM_MAX) if last else (0, ACT_MAX)

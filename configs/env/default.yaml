@@ -59,7 +59,8 @@ world:
 reward:                             # weights of the named terms in info["rewards"]
   safety_distance_m: 0.5            # [design] d_safe, wanted bumper-to-leader gap
   band_m: 0.05                      # [design] the "within ±5 cm" band
-  gap: 1.0                          # −|gap − d_safe| (m, capped at 1)
+  gap_scale_m: 2.0                  # [design] gap error at which the gap term reaches 0
+  gap: 1.0                          # 1 − min(|gap − d_safe| / gap_scale_m, 1) while visible
   in_band: 0.5                      # +1 inside the band
   bearing: 0.3                      # −|bearing| / (half cone)  (capped at 1)
   collision: 10.0                   # −1 on contact (episode terminates)

@@ -4,7 +4,7 @@ total_timesteps: 2000000
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: null             # partial YAML over configs/env/default.yaml (null: the default)
 policy:
-  actor: [32, 32]            # exported to the Uno: at most two hidden layers of 32, ReLU
+  actor: [16, 16]            # exported to the Uno (<= 2 x 32, ReLU); 16x16 meets 16k cycles/inference
   critic: [64, 64]           # stays on the host
   log_std_init: -1.0
 ppo:
@@ -12,7 +12,7 @@ ppo:
   n_steps: 512
   batch_size: 512
   n_epochs: 5
-  gamma: 0.98
+  gamma: 0.99
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -25,7 +25,7 @@ behaviour_cloning:           # warm start the actor from the S-path controller
   learning_rate: 0.002
   critic_warmup_steps: 50000 # PPO steps with the cloned actor frozen while the critic learns
 eval:
-  interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
-  seeds: 1                   # per scenario, on the held-out suite seeds
+  interval_steps: 200000     # fast subset of the suite every this many steps; best model kept
+  seeds: 2                   # per scenario, on the held-out suite seeds
   final_seeds: 5             # the full suite at the end
 checkpoint_interval_steps: 100000

@@ -3,7 +3,11 @@
  * Every pointer travels with its length; no float anywhere.
  *
  * y[o] = clamp(requant(b[o] + sum_i w[o][i] * x[i], shift[o]), lo, hi)
- * named sf_dense_<input type>_<output type>; hidden activations are uint8 (ReLU). */
+ *
+ * Weights are stored offset-binary, wu = w + 128 (0..255): on the AVR an unsigned 8x8 MUL then
+ * needs no sign extension, and sum_i w*x = sum_i wu*x - 128 * sum_i x, where sum_i x is
+ * computed once per layer. Functions are named sf_dense_<input type>_<output type>; hidden
+ * activations are uint8 (ReLU). */
 #ifndef SF_MLP_H
 #define SF_MLP_H
 
@@ -14,12 +18,12 @@ extern "C" {
 #endif
 
 typedef struct {
-    const int8_t *w;      /* flash: n_out rows of n_in */
+    const uint8_t *wu;    /* flash: n_out rows of n_in, w + 128 */
     const int32_t *b;     /* flash: n_out */
     const uint8_t *shift; /* flash: n_out */
     uint8_t n_in;
     uint8_t n_out;
-    int16_t lo;
+    int16_t lo; /* saturation bounds; requires -256 <= lo and hi <= 255 (see sf_requant) */
     int16_t hi;
 } sf_layer_t;
 
@@ -28,7 +32,7 @@ void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y);
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y);
 
-/* Rounding arithmetic right shift, then saturation: the requantisation step. */
+/* Arithmetic right shift (the bias carries the rounding), then saturation to [lo, hi]. */
 int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi);
 
 #ifdef __cplusplus

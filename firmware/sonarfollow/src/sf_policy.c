@@ -3,7 +3,12 @@
 
 #include "sf_mlp.h"
 #include "sf_pgm.h"
-#include "sf_policy_data.h"
+#define SF_POLICY_DATA_IMPL
+#ifdef SF_POLICY_DATA
+#include SF_POLICY_DATA /* a header exported elsewhere: -DSF_POLICY_DATA='"path"' */
+#else
+#include "generated/sf_policy_data.h"
+#endif
 
 uint8_t sf_policy_n_in(void) { return SF_POLICY_N_IN; }
 uint8_t sf_policy_n_out(void) { return SF_POLICY_N_OUT; }

@@ -1,0 +1,137 @@
+"""The real firmware binary as the controller: the ELF runs on a simulated ATmega328P (simavr,
+``firmware/sim/harness``) and sees the world's sonar echoes at the pin level.
+
+Per control period the agent hands the harness the period's two echo pulse widths (from
+``info["echo_us"]``) and reads back the motor command the firmware applies at the start of the
+next period (Timer2 compare registers and direction pins), plus the firmware's telemetry
+lines — which carry what it measured, so its commands can be checked against the Python int8
+reference exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
+HARNESS = FIRMWARE_DIR / "sim" / "harness"
+DEFAULT_ELF = FIRMWARE_DIR / "build-policy" / "sonarfollow.elf"
+PWM_MAX = 255
+
+
+class FirmwareError(RuntimeError):
+    """The harness or the firmware did not behave: not built, crashed, or out of protocol."""
+
+
+@dataclass
+class Telemetry:
+    """One ``T`` line: see the README's Telemetry section."""
+
+    seq: int
+    ticks: tuple[int, int]
+    status: tuple[int, int]
+    pwm: tuple[int, int]
+    mode: int
+    infer_cycles: int
+    step_cycles: int
+
+    @classmethod
+    def parse(cls, line: str) -> "Telemetry":
+        f = [int(x) for x in line.split()[1:]]
+        if len(f) != 10:
+            raise FirmwareError(f"telemetry line has {len(f)} fields, expected 10: {line!r}")
+        return cls(f[0], (f[1], f[2]), (f[3], f[4]), (f[5], f[6]), f[7], f[8], f[9])
+
+
+def ensure_built(elf: Path = DEFAULT_ELF, controller: str = "policy") -> Path:
+    """Build the harness and, for the default ELF, the firmware (make, no downloads)."""
+    def make(*args: str) -> None:
+        res = subprocess.run(["make", "-C", str(FIRMWARE_DIR), *args], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise FirmwareError(f"make -C firmware {' '.join(args)} failed:\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
+
+    if not HARNESS.exists():
+        make("sim")
+    if not elf.exists():
+        if elf.parent.parent != FIRMWARE_DIR:
+            raise FirmwareError(f"firmware ELF not found: {elf}")
+        make(f"CONTROLLER={controller}")
+    return elf
+
+
+class FirmwareAgent:
+    name = "firmware"
+
+    def __init__(self, env_cfg=None, elf: str | Path | None = None, silent_after_s: float | None = None,
+                 max_seconds: float = 3600.0):
+        self.elf = ensure_built(Path(elf) if elf else DEFAULT_ELF)
+        self.silent_after_s = silent_after_s
+        self.period_s = env_cfg.timing.control_period_s if env_cfg is not None else 0.06
+        self.max_seconds = max_seconds
+        self.proc: subprocess.Popen | None = None
+        self.telemetry: list[Telemetry] = []
+        self.boot: str = ""
+        self.motor_cycles: list[int] = []
+        self._echo = (math.inf, math.inf)
+
+    # -- process ------------------------------------------------------------------------------
+    def _start(self) -> None:
+        self.close()
+        self.proc = subprocess.Popen([str(HARNESS), str(self.elf), str(self.max_seconds)], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
+        self.telemetry, self.motor_cycles, self.boot, self._steps = [], [], "", 0
+        self._until_motor()  # boot, then the first trigger: motors off
+
+    def _until_motor(self) -> tuple[int, int]:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith("M "):
+                _, cyc, l, r = line.split()
+                self.motor_cycles.append(int(cyc))
+                return int(l), int(r)
+            if line.startswith("T "):
+                self.telemetry.append(Telemetry.parse(line))
+            elif line.startswith("B "):
+                self.boot = line.strip()
+        err = self.proc.stderr.read() if self.proc.stderr else ""
+        raise FirmwareError(f"the firmware harness ended unexpectedly: {err.strip()}")
+
+    def close(self) -> None:
+        if self.proc is not None:
+            try:
+                self.proc.stdin.close()
+            except (OSError, ValueError):
+                pass
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+            for stream in (self.proc.stdout, self.proc.stderr):
+                if stream:
+                    stream.close()
+            self.proc = None
+
+    def __del__(self):
+        self.close()
+
+    # -- agent interface ------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._start()
+
+    def observe(self, info: dict) -> None:
+        self._echo = tuple(info["echo_us"])
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        if self.proc is None:
+            self._start()
+        silent = self.silent_after_s is not None and self._steps * self.period_s >= self.silent_after_s
+        w = [-1.0 if silent else (0.0 if not math.isfinite(x) else x) for x in self._echo]
+        self.proc.stdin.write(f"E {w[0]:.3f} {w[1]:.3f}\n")
+        self.proc.stdin.flush()
+        self._steps += 1
+        left, right = self._until_motor()
+        return np.array([left / PWM_MAX, right / PWM_MAX], dtype=np.float32)

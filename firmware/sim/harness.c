@@ -1,0 +1,160 @@
+/* simavr harness: the real firmware ELF on a simulated ATmega328P at 16 MHz, with two HC-SR04
+ * modules modelled at the pin level, in lock step with a controlling process (the Python
+ * world) over stdin/stdout.
+ *
+ *   harness -> world   "B <text>" / "T <fields>"  each telemetry line of the firmware, verbatim
+ *   harness -> world   "M <cycle> <pwm_left> <pwm_right>"  at every trigger of the left module
+ *                      (the start of a control period): the motor command now applied, read
+ *                      from the Timer2 compare registers and the direction pins
+ *   world -> harness   "E <left_us> <right_us>"  echo widths for this period's two readings:
+ *                      > 0 an echo of that width, 0 no echo (echo held high 38 ms, as the
+ *                      module does), < 0 a silent module (no echo pulse at all)
+ *
+ * The harness blocks on its "M" line until the world answers, so simulated time stands still
+ * while the world computes. Usage: harness FIRMWARE.elf [max_seconds]. EOF on stdin ends it. */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <avr_ioport.h>
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_cycle_timers.h>
+#include <sim_elf.h>
+
+#define TRIG_L 4 /* port D pins, as firmware/sonarfollow/src/sf_config.h */
+#define ECHO_L 5
+#define TRIG_R 6
+#define ECHO_R 7
+#define ECHO_DELAY_US 460.0   /* trigger fall to echo rise of a real module */
+#define NO_ECHO_US 38000.0    /* echo held high when nothing returns */
+#define REG_OCR2A 0xB3
+#define REG_OCR2B 0xB4
+#define REG_PORTB 0x25
+
+static avr_t *avr;
+static avr_irq_t *echo_irq[2];
+static double width_us[2];
+static int trig_level[2];
+static char line[256];
+static size_t line_len;
+
+static avr_cycle_count_t echo_fall(avr_t *a, avr_cycle_count_t when, void *param)
+{
+    (void)a;
+    (void)when;
+    avr_raise_irq(echo_irq[(size_t)param], 0);
+    return 0;
+}
+
+static avr_cycle_count_t echo_rise(avr_t *a, avr_cycle_count_t when, void *param)
+{
+    (void)when;
+    size_t m = (size_t)param;
+    avr_raise_irq(echo_irq[m], 1);
+    double w = width_us[m] > 0 ? width_us[m] : NO_ECHO_US;
+    avr_cycle_timer_register(a, (avr_cycle_count_t)(w * 16.0 + 0.5), echo_fall, param);
+    return 0;
+}
+
+/* simavr's default sleep callback usleep()s to keep the simulation in real time; the world
+ * sets the pace here, so a sleeping CPU only fast-forwards simulated time. */
+static void no_realtime_sleep(avr_t *a, avr_cycle_count_t how_long)
+{
+    (void)a;
+    (void)how_long;
+}
+
+static int pwm_of(uint8_t mag, int dir_pin_high) { return dir_pin_high ? -(int)mag : (int)mag; }
+
+static void read_world(void)
+{
+    char buf[128];
+    uint8_t portb = avr->data[REG_PORTB];
+    printf("M %llu %d %d\n", (unsigned long long)avr->cycle, pwm_of(avr->data[REG_OCR2B], portb & 0x01),
+           pwm_of(avr->data[REG_OCR2A], portb & 0x10));
+    fflush(stdout);
+    if (!fgets(buf, sizeof buf, stdin)) {
+        exit(0); /* the world hung up */
+    }
+    if (sscanf(buf, "E %lf %lf", &width_us[0], &width_us[1]) != 2) {
+        fprintf(stderr, "harness: expected 'E <left_us> <right_us>', got: %s", buf);
+        exit(2);
+    }
+}
+
+static void trigger_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    size_t m = (size_t)param;
+    int was = trig_level[m];
+    trig_level[m] = (int)value;
+    if (!(was && !value)) {
+        return; /* act on the falling edge that ends the trigger pulse */
+    }
+    if (m == 0) {
+        read_world();
+    }
+    if (width_us[m] >= 0) {
+        avr_cycle_timer_register(avr, (avr_cycle_count_t)(ECHO_DELAY_US * 16.0), echo_rise, param);
+    }
+}
+
+static void uart_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    char c = (char)value;
+    if (c == '\n' || line_len == sizeof line - 1) {
+        line[line_len] = 0;
+        printf("%s\n", line);
+        fflush(stdout);
+        line_len = 0;
+    } else {
+        line[line_len++] = c;
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2) {
+        fprintf(stderr, "usage: %s FIRMWARE.elf [max_seconds]\n", argv[0]);
+        return 2;
+    }
+    double max_s = argc > 2 ? atof(argv[2]) : 3600.0;
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(argv[1], &fw) != 0) {
+        fprintf(stderr, "harness: cannot read %s\n", argv[1]);
+        return 2;
+    }
+    avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) {
+        fprintf(stderr, "harness: simavr has no atmega328p\n");
+        return 2;
+    }
+    avr_init(avr);
+    avr->frequency = 16000000;
+    avr->log = LOG_ERROR;
+    avr->sleep = no_realtime_sleep;
+    avr_load_firmware(avr, &fw);
+
+    uint32_t flags = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP); /* no console, no usleep on polls */
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), uart_hook, NULL);
+
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), TRIG_L), trigger_hook, (void *)0);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), TRIG_R), trigger_hook, (void *)1);
+    echo_irq[0] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), ECHO_L);
+    echo_irq[1] = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), ECHO_R);
+
+    avr_cycle_count_t max_cycles = (avr_cycle_count_t)(max_s * 16e6);
+    int state = cpu_Running;
+    while (state != cpu_Done && state != cpu_Crashed && avr->cycle < max_cycles) {
+        state = avr_run(avr);
+    }
+    fprintf(stderr, "harness: stopped (state %d) at cycle %llu\n", state, (unsigned long long)avr->cycle);
+    return state == cpu_Crashed ? 3 : 0;
+}
