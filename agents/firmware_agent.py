@@ -47,19 +47,25 @@ class Telemetry:
         return cls(f[0], (f[1], f[2]), (f[3], f[4]), (f[5], f[6]), f[7], f[8], f[9])
 
 
-def ensure_built(elf: Path = DEFAULT_ELF, controller: str = "policy") -> Path:
-    """Build the harness and, for the default ELF, the firmware (make, no downloads)."""
-    def make(*args: str) -> None:
-        res = subprocess.run(["make", "-C", str(FIRMWARE_DIR), *args], capture_output=True, text=True)
-        if res.returncode != 0:
-            raise FirmwareError(f"make -C firmware {' '.join(args)} failed:\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
+def _make(*args: str) -> None:
+    res = subprocess.run(["make", "-C", str(FIRMWARE_DIR), *args], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise FirmwareError(f"make -C firmware {' '.join(args)} failed:\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
 
+
+def ensure_harness() -> Path:
+    """Build the simavr harness if it is not there (make, no downloads)."""
     if not HARNESS.exists():
-        make("sim")
+        _make("sim")
+    return HARNESS
+
+
+def ensure_firmware(elf: Path = DEFAULT_ELF) -> Path:
+    """The firmware ELF; the default policy build is made when missing."""
     if not elf.exists():
-        if elf.parent.parent != FIRMWARE_DIR:
-            raise FirmwareError(f"firmware ELF not found: {elf}")
-        make(f"CONTROLLER={controller}")
+        if elf != DEFAULT_ELF:
+            raise FirmwareError(f"firmware ELF not found: {elf} (build it with make -C firmware)")
+        _make()
     return elf
 
 
@@ -68,7 +74,8 @@ class FirmwareAgent:
 
     def __init__(self, env_cfg=None, elf: str | Path | None = None, silent_after_s: float | None = None,
                  max_seconds: float = 3600.0):
-        self.elf = ensure_built(Path(elf) if elf else DEFAULT_ELF)
+        ensure_harness()
+        self.elf = ensure_firmware(Path(elf) if elf else DEFAULT_ELF)
         self.silent_after_s = silent_after_s
         self.period_s = env_cfg.timing.control_period_s if env_cfg is not None else 0.06
         self.max_seconds = max_seconds

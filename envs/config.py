@@ -147,6 +147,7 @@ class RewardConfig(_Strict):
     collision: float = Field(ge=0)
     lost: float = Field(ge=0)
     effort: float = Field(ge=0)
+    search: float = Field(ge=0)
 
 
 class ObservationConfig(_Strict):

@@ -14,6 +14,9 @@ from sonarfollow.envs.sonar import NO_ECHO
 from sonarfollow.envs.world import World
 
 
+REWARD_TERMS = ("gap", "in_band", "bearing", "collision", "lost", "effort", "search")
+
+
 def ticks_to_obs(ticks: int, max_ticks: int) -> float:
     """A sonar reading as the policy sees it: range / max range in [0, 1]; no echo is 1."""
     if ticks == NO_ECHO or ticks >= max_ticks:
@@ -60,6 +63,8 @@ class SonarFollowEnv(gym.Env):
     * ``collision``: −1 on contact with the leader, a wall or an obstacle
     * ``lost``: −1 while no sonar ray reaches the leader
     * ``effort``: −mean |Δduty| against the previous action
+    * ``search``: + forward speed / 0.5 m/s (capped at 1) while the leader is not visible —
+      look for it ahead rather than wait
 
     ## Starting state
     Follower at rest at the origin. The leader's start comes from the scenario (by default its
@@ -116,7 +121,7 @@ class SonarFollowEnv(gym.Env):
         self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
         self._gap_scale = self.cfg.reward.gap_scale_m
         rw = self.cfg.reward
-        self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort)
+        self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
         self.world: World | None = None
         self._renderer = None
 
@@ -136,7 +141,7 @@ class SonarFollowEnv(gym.Env):
         pair = (ticks_to_obs(res.ticks[0], self.max_ticks), ticks_to_obs(res.ticks[1], self.max_ticks))
         self._hist = [pair] * self.history
         obs = self._obs()
-        zero = dict.fromkeys(("gap", "in_band", "bearing", "collision", "lost", "effort"), 0.0)
+        zero = dict.fromkeys(REWARD_TERMS, 0.0)
         info = self._info(res, zero, self.world.gap_m(), self.world.bearing_rad())
         if self.render_mode == "human":
             self.render()
@@ -176,7 +181,7 @@ class SonarFollowEnv(gym.Env):
         return np.array(vals, dtype=np.float32)
 
     def _rewards(self, res, effort: float, gap: float, bearing: float) -> dict[str, float]:
-        w_gap, w_band, w_bear, w_coll, w_lost, w_eff = self._w
+        w_gap, w_band, w_bear, w_coll, w_lost, w_eff, w_search = self._w
         err = abs(gap - self.cfg.reward.safety_distance_m)
         vis = res.leader_visible
         bearing = abs(bearing)
@@ -187,6 +192,7 @@ class SonarFollowEnv(gym.Env):
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
             "effort": -w_eff * effort,
+            "search": 0.0 if vis else w_search * max(0.0, min(self.world.body_velocity()[0] / 0.5, 1.0)),
         }
 
     def _info(self, res, rewards, gap: float, bearing: float) -> dict[str, Any]:

@@ -44,8 +44,7 @@ def build(q: QuantModel, out: Path, kind: str = "shared", sanitize: bool = False
     else:
         target, extra = out / "sf_policy_cli", []
         srcs.append(HOST / "sf_policy_cli.c")
-    data = f'-DSF_POLICY_DATA="{out / HEADER_NAME}"'
-    cmd = [compiler(), *flags, *extra, data, f"-I{SRC}", *map(str, srcs), "-o", str(target)]
+    cmd = [compiler(), *flags, *extra, f"-I{out}", f"-I{SRC}", *map(str, srcs), "-o", str(target)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"compiling the C kernel failed:\n{' '.join(cmd)}\n{res.stderr}")

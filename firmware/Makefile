@@ -4,12 +4,14 @@
 #   make                      the policy build (build-policy/sonarfollow.{elf,hex}) + size check
 #   make CONTROLLER=spath     the integer S-path build (build-spath/)
 #   make POLICY=/path/to/sf_policy_data.h   build another exported policy
+#   make BUILD=/some/dir      build elsewhere (tests do)
 #   make upload PORT=/dev/ttyACM0           flash with avrdude
 #   make sim                  the simavr harness (sim/harness) for the binary in the loop
 
 CONTROLLER ?= policy
 FALLBACK   ?= stop
-BUILD      := $(abspath build-$(CONTROLLER))
+BUILD      ?= build-$(CONTROLLER)
+BUILD      := $(abspath $(BUILD))
 PORT       ?= /dev/ttyACM0
 POLICY     ?=
 EXTRA_DEFS ?=
@@ -23,7 +25,7 @@ SRAM_GOAL   ?= 512
 DEFS := -DSF_CONTROLLER=SF_CONTROLLER_$(shell echo $(CONTROLLER) | tr a-z A-Z) \
         -DSF_FALLBACK=SF_FALLBACK_$(shell echo $(FALLBACK) | tr a-z A-Z) $(EXTRA_DEFS)
 ifneq ($(POLICY),)
-DEFS += -DSF_POLICY_DATA='"$(abspath $(POLICY))"'
+DEFS += -I$(BUILD)/policy
 endif
 
 ELF := $(BUILD)/sonarfollow.elf
@@ -32,6 +34,9 @@ ELF := $(BUILD)/sonarfollow.elf
 all: size
 
 build:
+ifneq ($(POLICY),)
+	@mkdir -p $(BUILD)/policy && cp $(POLICY) $(BUILD)/policy/sf_policy_data.h
+endif
 	$(MAKE) --no-print-directory -C sonarfollow -f ../arduino.mk OBJDIR=$(BUILD) SF_DEFS="$(DEFS)" \
 	  MONITOR_PORT=$(PORT) >$(BUILD).log 2>&1 || { mkdir -p $(BUILD); tail -40 $(BUILD).log; exit 1; }
 

@@ -66,6 +66,7 @@ reward:                             # weights of the named terms in info["reward
   collision: 10.0                   # −1 on contact (episode terminates)
   lost: 0.5                         # −1 while the leader is outside every sonar ray
   effort: 0.05                      # −mean |Δduty|
+  search: 0.3                       # + forward speed / 0.5 m/s while nothing is visible
 
 observation:
   history: 3                        # latest reading pair and the 2 before it

@@ -6,15 +6,15 @@ env_config: null             # partial YAML over configs/env/default.yaml (null:
 policy:
   actor: [16, 16]            # exported to the Uno (<= 2 x 32, ReLU); 16x16 meets 16k cycles/inference
   critic: [64, 64]           # stays on the host
-  log_std_init: -1.0
+  log_std_init: -2.0
 ppo:
-  learning_rate: 0.0001
+  learning_rate: 0.00005
   n_steps: 512
   batch_size: 512
   n_epochs: 5
   gamma: 0.99
   gae_lambda: 0.95
-  clip_range: 0.2
+  clip_range: 0.15
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5

@@ -100,7 +100,7 @@ def test_rewards_are_named_and_sum_to_the_reward():
     env = SonarFollowEnv(scenario="cruise")
     env.reset(seed=0)
     _, r, _, _, info = env.step(np.array([0.5, 0.5]))
-    assert set(info["rewards"]) == {"gap", "in_band", "bearing", "collision", "lost", "effort"}
+    assert set(info["rewards"]) == {"gap", "in_band", "bearing", "collision", "lost", "effort", "search"}
     assert r == pytest.approx(sum(info["rewards"].values()))
     for key in ("gap_m", "bearing_rad", "collision", "leader_visible", "ticks", "energy_j"):
         assert key in info

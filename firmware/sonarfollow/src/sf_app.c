@@ -16,10 +16,10 @@
 #include "sf_uart.h"
 #if SF_CONTROLLER == SF_CONTROLLER_POLICY || SF_FALLBACK == SF_FALLBACK_SPATH
 #include "sf_policy.h"
-#ifdef SF_POLICY_DATA
-#include SF_POLICY_DATA
+#if __has_include("sf_policy_data.h")
+#include "sf_policy_data.h" /* an export on the include path (make POLICY=...) */
 #else
-#include "generated/sf_policy_data.h"
+#include "generated/sf_policy_data.h" /* the shipped export */
 #endif
 #endif
 #if SF_CONTROLLER == SF_CONTROLLER_SPATH || SF_FALLBACK == SF_FALLBACK_SPATH

@@ -4,10 +4,10 @@
 #include "sf_mlp.h"
 #include "sf_pgm.h"
 #define SF_POLICY_DATA_IMPL
-#ifdef SF_POLICY_DATA
-#include SF_POLICY_DATA /* a header exported elsewhere: -DSF_POLICY_DATA='"path"' */
+#if __has_include("sf_policy_data.h")
+#include "sf_policy_data.h" /* an export on the include path (make POLICY=...) */
 #else
-#include "generated/sf_policy_data.h"
+#include "generated/sf_policy_data.h" /* the shipped export */
 #endif
 
 uint8_t sf_policy_n_in(void) { return SF_POLICY_N_IN; }

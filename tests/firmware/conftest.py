@@ -1,0 +1,46 @@
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from sonarfollow.agents.firmware_agent import FIRMWARE_DIR, ensure_harness
+
+pytestmark = pytest.mark.skipif(shutil.which("avr-gcc") is None, reason="no AVR toolchain")
+
+
+def make_firmware(build_dir: Path, *args: str) -> Path:
+    """Build the firmware into ``build_dir`` (not the user's build); returns the ELF."""
+    res = subprocess.run(["make", "-C", str(FIRMWARE_DIR), f"BUILD={build_dir}", *args], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise AssertionError(f"firmware build failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
+    return build_dir / "sonarfollow.elf"
+
+
+@pytest.fixture(scope="session")
+def harness():
+    return ensure_harness()
+
+
+@pytest.fixture(scope="session")
+def policy_export(tmp_path_factory):
+    """A freshly exported (untrained) policy: its QuantModel and header path."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+    from sonarfollow.export.export import build_c_export, export_c
+
+    d = tmp_path_factory.mktemp("policy")
+    model = PPO("MlpPolicy", SonarFollowEnv(), seed=3, device="cpu", n_steps=64, batch_size=64,
+                policy_kwargs={"net_arch": {"pi": [16, 16], "vf": [16]}, "activation_fn": torch.nn.ReLU})
+    model.save(d / "model.zip")
+    export_c(d / "model.zip", d / "export")
+    q, _, _ = build_c_export(d / "model.zip")
+    return q, d / "export" / "sf_policy_data.h"
+
+
+@pytest.fixture(scope="session")
+def policy_elf(tmp_path_factory, policy_export):
+    _, header = policy_export
+    return make_firmware(tmp_path_factory.mktemp("fw-policy"), f"POLICY={header}")

@@ -1,0 +1,74 @@
+"""The firmware builds with Debian's toolchain and fits the Uno with room to spare."""
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
+from tests.firmware.conftest import make_firmware
+
+SIZE = re.compile(r"flash (\d+) B of \d+ .*static SRAM (\d+) B")
+
+
+def _sizes(elf):
+    out = subprocess.run([sys.executable, str(FIRMWARE_DIR / "tools" / "size.py"), str(elf), "--flash-limit", "32256",
+                          "--sram-limit", "2048", "--flash-goal", "8192", "--sram-goal", "512"],
+                         capture_output=True, text=True, check=True).stdout
+    m = SIZE.search(out)
+    return int(m.group(1)), int(m.group(2))
+
+
+def test_policy_build_meets_the_goal(policy_elf):
+    flash, sram = _sizes(policy_elf)
+    print(f"policy build: {flash} B flash, {sram} B static SRAM")
+    assert flash <= 8192 and sram <= 512
+
+
+def test_s_path_build_meets_the_goal(tmp_path):
+    elf = make_firmware(tmp_path / "spath", "CONTROLLER=spath")
+    flash, sram = _sizes(elf)
+    print(f"s-path build: {flash} B flash, {sram} B static SRAM")
+    assert flash <= 8192 and sram <= 512
+
+
+def test_size_check_fails_over_the_hard_limits(policy_elf):
+    res = subprocess.run([sys.executable, str(FIRMWARE_DIR / "tools" / "size.py"), str(policy_elf), "--flash-limit",
+                          "4000", "--sram-limit", "2048", "--flash-goal", "4000", "--sram-goal", "512"],
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and "exceeds" in res.stderr
+
+
+def test_a_policy_for_another_sonar_range_does_not_build(policy_export, tmp_path):
+    _, header = policy_export
+    bad = tmp_path / "sf_policy_data.h"
+    bad.write_text(header.read_text().replace("#define SF_POLICY_MAX_TICKS 5800", "#define SF_POLICY_MAX_TICKS 6000"))
+    with pytest.raises(AssertionError, match="another sonar range"):
+        make_firmware(tmp_path / "bad", f"POLICY={bad}")
+
+
+def test_s_path_parameters_match_the_python_configs():
+    import math
+
+    from sonarfollow.agents.s_path import load_s_path_config
+    from sonarfollow.envs.config import load_env_config
+
+    text = (FIRMWARE_DIR / "sonarfollow" / "src" / "sf_spath_params.h").read_text()
+    p = {m.group(1): int(m.group(2)) for m in re.finditer(r"#define SF_SP_(\w+) (-?\d+)L?", text)}
+    sp, env = load_s_path_config(), load_env_config()
+    assert p["BASELINE_MM"] == round(env.sonar.baseline_m * 1000)
+    assert p["SAFETY_MM"] == round(sp.safety_distance_m * 1000)
+    assert p["SPEED_GAIN"] == sp.speed_gain_per_s
+    assert p["VMAX_MM_S"] == round(sp.max_speed_m_s * 1000)
+    assert p["WMAX_MRAD_S"] == round(sp.max_yaw_rate_rad_s * 1000)
+    assert p["TAN_HALF_CONE_Q10"] == round(math.tan(math.radians(env.sonar.cone_deg / 2 + sp.bearing_margin_deg)) * 1024)
+    assert p["SINGLE_SIN_Q10"] == round(math.sin(math.radians(sp.single_echo_bearing_deg)) * 1024)
+    assert p["HOLD_PERIODS"] == round(sp.hold_s / env.timing.control_period_s)
+    assert (p["SEARCH_X_MM"], p["SEARCH_Y_MM"]) == tuple(round(v * 1000) for v in sp.search_point_m)
+    assert p["HALF_TRACK_MM"] == round(env.robot.half_track_m * 1000)
+    assert p["WHEEL_R_MM"] == round(env.robot.wheel_radius_m * 1000)
+    m = env.motor
+    pwm_per_rad_s = 255 * m.gear_ratio * m.back_emf_v_s_per_rad / m.battery_v
+    assert p["PWM_PER_RAD_S_Q8"] == round(pwm_per_rad_s * 256)
+    assert p["TICK_UM"] == round(env.sonar.echo_tick_us / env.sonar.us_per_cm * 10 * 1000)
