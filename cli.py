@@ -34,6 +34,17 @@ def _export(args) -> int:
     return main(args.model, args.out, args.format, args.env_config)
 
 
+def _run(args) -> int:
+    from sonarfollow.agents.pipeline import Pipeline, StageError
+
+    try:
+        Pipeline(args.config, quick=args.quick, out=args.out, from_shipped=args.from_shipped or None).run(args.stage)
+    except StageError as exc:
+        print(f"sonarfollow run: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sonarfollow", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -66,6 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--format", choices=("c", "onnx"), default="c")
     x.add_argument("--env-config", default=None)
     x.set_defaults(func=_export)
+
+    r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")
+    r.add_argument("--config", default=None, help="run YAML (default configs/run/default.yaml)")
+    r.add_argument("--quick", action="store_true", help="tiny budgets: everything in a few minutes")
+    r.add_argument("--from-shipped", action="store_true", help="skip training: start from the shipped policy")
+    r.add_argument("--stage", default=None, help="run only this stage (baseline, train, evaluate, export, int8, firmware, loop)")
+    r.add_argument("--out", default=None, help="run folder (default runs/run__<config>[__quick])")
+    r.set_defaults(func=_run)
     return p
 
 

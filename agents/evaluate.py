@@ -51,6 +51,8 @@ class Episode:
     dduty: float = 0.0
     energy_j: float = 0.0
     trace: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+    """What the agent reports of itself (the firmware: cycles per inference and step)."""
 
 
 def suite(env_cfg: EnvConfig, seeds_per_scenario: int) -> list[tuple[str, int]]:
@@ -91,6 +93,9 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
         for k, v in zip(tr, (info["t_s"], gap, vis, *info["follower_pose"][:2], *info["leader_pose"][:2], *action)):
             tr[k].append(float(v))
     ep.trace = tr
+    stats = getattr(agent, "episode_stats", None)
+    if stats is not None:
+        ep.extra = stats()
     return ep
 
 

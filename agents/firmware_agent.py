@@ -129,6 +129,14 @@ class FirmwareAgent:
     def reset(self) -> None:
         self._start()
 
+    def episode_stats(self) -> dict:
+        """Median cycles per inference and per control step over the periods it drove."""
+        run = [t for t in self.telemetry if t.mode == 0]
+        if not run:
+            return {}
+        return {"infer_cycles": int(np.median([t.infer_cycles for t in run])),
+                "step_cycles": int(np.median([t.step_cycles for t in run]))}
+
     def observe(self, info: dict) -> None:
         self._echo = tuple(info["echo_us"])
 

@@ -196,6 +196,8 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             self.next_eval = state.get("next_eval", cfg.eval.interval_steps)
             self.next_ckpt = state.get("next_ckpt", cfg.checkpoint_interval_steps)
             self.last = self.num_timesteps
+            if self.num_timesteps == 0:
+                self._evaluate()  # the warm-started actor is a candidate for best too
 
         def _on_step(self) -> bool:
             self.bar.update(self.num_timesteps - self.last)
@@ -267,10 +269,11 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         saved = yaml.safe_load((run_dir / "config.yaml").read_text())
         cfg = validate(TrainConfig, saved["train"], str(run_dir / "config.yaml"))
         env_cfg = validate(EnvConfig, saved["env"], str(run_dir / "config.yaml"))
-        state_path = run_dir / "checkpoints" / "state.json"
-        if not state_path.is_file():
+        if not (run_dir / "checkpoints" / "latest.zip").is_file():
             raise FileNotFoundError(f"{run_dir} has no checkpoint to resume from")
-        state = json.loads(state_path.read_text())
+        # killed between writing the model and its state: the model knows its step count
+        state_path = run_dir / "checkpoints" / "state.json"
+        state = json.loads(state_path.read_text()) if state_path.is_file() else {}
         meta = json.loads((run_dir / "meta.json").read_text())
     else:
         cfg = load_train_config(config, overrides)  # validated before anything is built
@@ -282,6 +285,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         (run_dir / "config.yaml").write_text(yaml.safe_dump(
             {"train": cfg.model_dump(mode="json"), "env": env_cfg.model_dump(mode="json")}, sort_keys=False))
         meta = {"commit": _git_commit(), "seed": cfg.seed, "started": stamp, "train_seconds": 0.0}
+        _atomic_json(meta, run_dir / "meta.json")
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)

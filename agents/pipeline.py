@@ -1,0 +1,251 @@
+"""``sonarfollow run``: baseline → train → evaluate → export → int8 → firmware → in the loop →
+report, each stage cached on a hash of its inputs.
+
+Stages write into one run folder (default ``runs/run__<config>[__quick]``). A stage whose
+inputs (config, upstream artifacts, relevant sources) hash as before and whose outputs exist is
+skipped. A failing stage stops the run with the stage's name, the reason, and the command that
+reruns just that stage.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import statistics
+import subprocess
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import yaml
+from pydantic import Field
+
+from sonarfollow.envs.config import CONFIG_DIR, ConfigError, EnvConfig, _Strict, deep_merge, load_env_config, read_yaml, validate
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_RUN_CONFIG = CONFIG_DIR / "run" / "default.yaml"
+
+
+class QuickConfig(_Strict):
+    seeds: int = Field(ge=1)
+    episode_duration_s: float = Field(gt=0)
+    train: dict[str, Any]
+
+
+class RunConfig(_Strict):
+    train_config: str
+    env_config: Optional[str] = None
+    seeds: int = Field(ge=1)
+    from_shipped: bool
+    workers: Optional[int] = Field(default=None, ge=1)
+    quick: QuickConfig
+
+
+class StageError(RuntimeError):
+    pass
+
+
+def _hash(*parts: Any) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        if isinstance(p, Path):
+            if p.is_dir():
+                for f in sorted(p.rglob("*")):
+                    if f.is_file():
+                        h.update(str(f.relative_to(p)).encode())
+                        h.update(f.read_bytes())
+            elif p.exists():
+                h.update(p.read_bytes())
+        else:
+            h.update(json.dumps(p, sort_keys=True, default=str).encode())
+    return h.hexdigest()[:16]
+
+
+@dataclass
+class Stage:
+    name: str
+    title: str
+    inputs: Callable[[], list]
+    run: Callable[[], dict]
+    outputs: Callable[[], list[Path]]
+
+
+class Pipeline:
+    def __init__(self, config: str | Path | None = None, quick: bool = False, out: str | Path | None = None,
+                 from_shipped: bool | None = None):
+        path = Path(config or DEFAULT_RUN_CONFIG)
+        self.cfg = validate(RunConfig, read_yaml(path), str(path))
+        self.quick = quick
+        self.from_shipped = self.cfg.from_shipped if from_shipped is None else from_shipped
+        name = f"run__{path.stem}" + ("__quick" if quick else "") + ("__shipped" if self.from_shipped else "")
+        self.dir = Path(out or ROOT / "runs" / name)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.seeds = self.cfg.quick.seeds if quick else self.cfg.seeds
+        overrides = {"episode": {"duration_s": self.cfg.quick.episode_duration_s}} if quick else None
+        self.env_cfg: EnvConfig = load_env_config(self._path(self.cfg.env_config), overrides)
+        self.train_cfg_path = self._path(self.cfg.train_config)
+        if not self.train_cfg_path.is_file():
+            raise ConfigError(f"train_config not found: {self.train_cfg_path}")
+        self.state_path = self.dir / "stages.json"
+        self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
+        self.stages = self._stages()
+
+    @staticmethod
+    def _path(p: str | None) -> Path | None:
+        if p is None:
+            return None
+        q = Path(p)
+        return q if q.is_absolute() else ROOT / q
+
+    # -- helpers ------------------------------------------------------------------------------
+    def _eval(self, spec: str, label: str, **agent_kw) -> dict:
+        from sonarfollow.agents.evaluate import run_suite, write_results
+
+        eps = run_suite(spec, self.env_cfg, self.seeds, self.cfg.workers, agent_kw, desc=f"evaluate {label}")
+        by = write_results(eps, self.dir / "eval" / label, label, self.env_cfg)
+        extra = [e.extra for e in eps if e.extra]
+        summary = {"overall": by["overall"], "by_scenario": by}
+        if extra:
+            summary["firmware"] = {k: int(statistics.median(x[k] for x in extra)) for k in extra[0]}
+        return summary
+
+    @property
+    def model(self) -> Path:
+        if self.from_shipped:
+            from sonarfollow.agents.ppo import DEFAULT_MODEL
+
+            return DEFAULT_MODEL
+        return self.dir / "train" / "best_model.zip"
+
+    # -- the stages ---------------------------------------------------------------------------
+    def _stages(self) -> list[Stage]:
+        env_json = self.env_cfg.model_dump(mode="json")
+        src = lambda *parts: [ROOT / p for p in parts]  # noqa: E731
+        export_dir = self.dir / "export"
+        fw_dir = self.dir / "firmware"
+
+        def baseline():
+            return self._eval("s-path", "s-path")
+
+        def train():
+            from sonarfollow.agents.train import load_train_config, train as do_train
+
+            overrides = self.cfg.quick.train if self.quick else {}
+            if self.cfg.env_config or self.quick:
+                env_yaml = self.dir / "env_override.yaml"
+                env_yaml.write_text(yaml.safe_dump(env_json))
+                overrides = deep_merge(overrides, {"env_config": str(env_yaml)})
+            load_train_config(self.train_cfg_path, overrides)  # fail before any work on a bad config
+            tmp = self.dir / "train.partial"
+            shutil.rmtree(tmp, ignore_errors=True)
+            run_dir = do_train(self.train_cfg_path, runs_dir=tmp, overrides=overrides, final_eval=False)
+            final = self.dir / "train"
+            shutil.rmtree(final, ignore_errors=True)
+            run_dir.rename(final)
+            shutil.rmtree(tmp, ignore_errors=True)
+            meta = json.loads((final / "meta.json").read_text())
+            return {"train_seconds": meta["train_seconds"], "steps": meta["steps"], "curve": meta["curve"],
+                    "best_step": meta.get("best_step")}
+
+        def evaluate_float():
+            return self._eval(str(self.model), "ppo-float")
+
+        def export():
+            from sonarfollow.export.export import export_c
+
+            meta = export_c(self.model, export_dir, self._path(self.cfg.env_config) if self.cfg.env_config else None)
+            return {k: meta[k] for k in ("sizes", "flash_bytes", "sram_bytes", "error_rollouts", "error_random",
+                                         "model_sha256")}
+
+        def evaluate_int8():
+            return self._eval(f"int8:{self.model}", "int8-host", kernel="c")
+
+        def firmware():
+            res = {}
+            for ctrl in ("policy", "spath"):
+                build = fw_dir / ctrl
+                args = ["make", "-C", str(ROOT / "firmware"), f"BUILD={build}", f"CONTROLLER={ctrl}"]
+                if ctrl == "policy":
+                    args.append(f"POLICY={export_dir / 'sf_policy_data.h'}")
+                p = subprocess.run(args, capture_output=True, text=True)
+                if p.returncode != 0:
+                    raise StageError(f"firmware build ({ctrl}) failed:\n{p.stdout[-1500:]}{p.stderr[-1500:]}")
+                line = [l for l in p.stdout.splitlines() if "static SRAM" in l][-1]
+                flash, sram = int(line.split("flash ")[1].split()[0]), int(line.split("SRAM ")[1].split()[0])
+                res[ctrl] = {"flash_bytes": flash, "sram_bytes": sram, "elf": str(build / "sonarfollow.elf")}
+            return res
+
+        def in_the_loop():
+            elf = fw_dir / "policy" / "sonarfollow.elf"
+            return self._eval("firmware", "firmware", elf=str(elf))
+
+        return [
+            Stage("baseline", "evaluate the S-path baseline", lambda: [env_json, self.seeds, *src("agents/s_path.py", "configs/agents")], baseline,
+                  lambda: [self.dir / "eval" / "s-path" / "metrics.json"]),
+            Stage("train", "train PPO", lambda: ["shipped" if self.from_shipped else self.train_cfg_path, env_json, self.quick,
+                                                  *([] if self.from_shipped else src("agents/train.py", "envs"))],
+                  (lambda: {"shipped": str(self.model)}) if self.from_shipped else train, lambda: [self.model]),
+            Stage("evaluate", "evaluate the float policy", lambda: [self.model, env_json, self.seeds], evaluate_float,
+                  lambda: [self.dir / "eval" / "ppo-float" / "metrics.json"]),
+            Stage("export", "quantise to int8 and export C", lambda: [self.model, env_json, *src("export")], export,
+                  lambda: [export_dir / "sf_policy_data.h"]),
+            Stage("int8", "evaluate int8 through the C kernel", lambda: [export_dir / "sf_policy_data.h", env_json, self.seeds,
+                                                                         *src("firmware/sonarfollow/src/sf_mlp.c")], evaluate_int8,
+                  lambda: [self.dir / "eval" / "int8-host" / "metrics.json"]),
+            Stage("firmware", "build the firmware", lambda: [export_dir / "sf_policy_data.h", *src("firmware/sonarfollow", "firmware/Makefile")],
+                  firmware, lambda: [fw_dir / "policy" / "sonarfollow.elf"]),
+            Stage("loop", "firmware binary in the loop (simavr)", lambda: [fw_dir / "policy" / "sonarfollow.elf", env_json, self.seeds,
+                                                                          *src("firmware/sim/harness.c")], in_the_loop,
+                  lambda: [self.dir / "eval" / "firmware" / "metrics.json"]),
+        ]
+
+    # -- running ------------------------------------------------------------------------------
+    def run(self, only: str | None = None) -> Path:
+        names = [s.name for s in self.stages]
+        if only is not None and only not in names:
+            raise ConfigError(f"unknown stage {only!r}; stages: {', '.join(names)}")
+        t_all = time.time()
+        for i, st in enumerate(self.stages, 1):
+            if only is not None and st.name != only:
+                continue
+            key = _hash(*st.inputs())
+            prev = self.state.get(st.name)
+            if only is None and prev and prev["key"] == key and all(p.exists() for p in st.outputs()):
+                print(f"[{i}/{len(self.stages)}] {st.title}: unchanged, skipped")
+                continue
+            print(f"[{i}/{len(self.stages)}] {st.title} ...", flush=True)
+            t0 = time.time()
+            try:
+                result = st.run()
+            except Exception as exc:  # noqa: BLE001 — every failure is reported the same way
+                detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+                raise StageError(f"stage '{st.name}' ({st.title}) failed: {detail}\n"
+                                 f"rerun just this stage: sonarfollow run{' --quick' if self.quick else ''} "
+                                 f"--stage {st.name}") from exc
+            self.state[st.name] = {"key": key, "seconds": round(time.time() - t0, 1), "result": result}
+            tmp = self.state_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(self.state, indent=2, default=str))
+            tmp.replace(self.state_path)
+            print(f"[{i}/{len(self.stages)}] {st.title}: done in {time.time() - t0:.0f} s — {_outcome(st.name, result)}")
+        from sonarfollow.agents.report import write_report
+
+        report = write_report(self)
+        print(f"report: {report}  (whole run {time.time() - t_all:.0f} s)")
+        return report
+
+
+def _outcome(name: str, r: dict) -> str:
+    if "overall" in r:
+        o = r["overall"]
+        return (f"RMS gap {o['rms_gap_m']:.3f} m, collisions {100 * o['collision_rate']:.0f} %, "
+                f"lost {100 * o['lost_rate']:.0f} %")
+    if name == "train":
+        return f"{r.get('steps', 0)} steps in {r.get('train_seconds', 0):.0f} s" if "steps" in r else "shipped policy"
+    if name == "export":
+        return f"{' -> '.join(map(str, r['sizes']))}, {r['flash_bytes']} B flash"
+    if name == "firmware":
+        return ", ".join(f"{k}: {v['flash_bytes']} B flash / {v['sram_bytes']} B SRAM" for k, v in r.items())
+    return "ok"

@@ -1,0 +1,87 @@
+"""The run report: one Markdown file with the metric table of every controller, plots, the
+training curve and the firmware's footprint."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from sonarfollow.agents.evaluate import comparison_table, markdown_table  # noqa: E402
+
+LABELS = {"baseline": "S-path (baseline)", "evaluate": "PPO float", "int8": "PPO int8 (host, C kernel)",
+          "loop": "firmware in the loop (simavr)"}
+
+
+def _training_curve(curve, path: Path) -> bool:
+    if not curve:
+        return False
+    steps, score, rms = zip(*curve)
+    fig, ax = plt.subplots(figsize=(6, 3))
+    ax.plot(steps, score, marker="o", label="score (−RMS − collisions − 0.3·lost)")
+    ax.plot(steps, [-r for r in rms], marker=".", label="−RMS gap error [m]")
+    ax.set_xlabel("environment steps")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def write_report(pipe) -> Path:
+    st = pipe.state
+    d = pipe.dir
+    rel = lambda p: os.path.relpath(p, d)  # noqa: E731
+    lines = [f"# sonarfollow run report: `{d.name}`", ""]
+    lines.append(f"Suite: {len(pipe.env_cfg.episode.scenarios)} scenarios × {pipe.seeds} held-out seeds, "
+                 f"{pipe.env_cfg.episode.duration_s:.0f} s episodes{' (--quick)' if pipe.quick else ''}.")
+    lines.append("")
+    summaries = {LABELS[k]: st[k]["result"]["overall"] for k in LABELS if k in st and "overall" in st[k]["result"]}
+    if summaries:
+        lines += ["## Metrics (overall)", "", comparison_table(summaries), ""]
+    for key, label in LABELS.items():
+        if key in st and "by_scenario" in st[key]["result"]:
+            lines += [f"### {label} per scenario", "", markdown_table(st[key]["result"]["by_scenario"]), ""]
+    lines += ["## Plots", ""]
+    for key, folder in (("baseline", "s-path"), ("evaluate", "ppo-float"), ("loop", "firmware")):
+        if key in st:
+            for png in ("gap", "trajectories"):
+                p = d / "eval" / folder / f"{png}.png"
+                if p.exists():
+                    lines.append(f"![{LABELS[key]} {png}]({rel(p)})")
+    lines.append("")
+    tr = st.get("train", {}).get("result", {})
+    if "steps" in tr:
+        lines += ["## Training", "", f"{tr['steps']} steps in {tr['train_seconds']:.0f} s of training "
+                  f"(best model at step {tr.get('best_step')})", ""]
+        if _training_curve(tr.get("curve"), d / "training_curve.png"):
+            lines += ["![training curve](training_curve.png)", ""]
+    elif tr:
+        lines += ["## Training", "", f"skipped: the shipped policy `{tr.get('shipped')}`", ""]
+    ex = st.get("export", {}).get("result")
+    if ex:
+        er, ed = ex["error_rollouts"], ex["error_random"]
+        lines += ["## Export", "", f"actor {' → '.join(map(str, ex['sizes']))}, model data {ex['flash_bytes']} B flash, "
+                  f"{ex['sram_bytes']} B SRAM buffers; float vs int8 duty error on rollouts max {er['max']:.4f} / "
+                  f"mean {er['mean']:.5f}, on random inputs max {ed['max']:.4f} / mean {ed['mean']:.5f}", ""]
+    fw = st.get("firmware", {}).get("result")
+    if fw:
+        lines += ["## Firmware (ATmega328P: 32,256 B flash, 2,048 B SRAM)", "", "| build | flash | static SRAM |",
+                  "|---|---|---|"]
+        for k, v in fw.items():
+            lines.append(f"| {k} | {v['flash_bytes']} B | {v['sram_bytes']} B |")
+        cyc = st.get("loop", {}).get("result", {}).get("firmware")
+        if cyc:
+            lines += ["", f"cycles (median, in the loop): {cyc['infer_cycles']} per inference, "
+                      f"{cyc['step_cycles']} per control step (of 960,000 in a 60 ms period at 16 MHz)"]
+        lines.append("")
+    lines += ["## Stages", "", "| stage | seconds |", "|---|---|"]
+    lines += [f"| {k} | {v['seconds']} |" for k, v in st.items()]
+    path = d / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
