@@ -45,6 +45,13 @@ def _run(args) -> int:
     return 0
 
 
+def _ship(args) -> int:
+    from sonarfollow.agents.ppo import ship
+
+    print(f"shipped {ship(args.run)} (and firmware/sonarfollow/src/generated/sf_policy_data.h)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sonarfollow", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -85,6 +92,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stage", default=None, help="run only this stage (baseline, train, evaluate, export, int8, firmware, loop)")
     r.add_argument("--out", default=None, help="run folder (default runs/run__<config>[__quick])")
     r.set_defaults(func=_run)
+
+    s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
+    s.add_argument("run", help="training run folder")
+    s.set_defaults(func=_ship)
     return p
 
 

@@ -45,3 +45,32 @@ class PolicyAgent:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self.actor.act(obs)
+
+
+def ship(run_dir: str | Path) -> Path:
+    """Make a training run's best model the shipped default: copy it with a record of how it
+    was made (config, commit, seed, training time, suite metrics) and re-export the firmware's
+    header from it."""
+    import json
+    import shutil
+
+    import yaml
+
+    from sonarfollow.export.export import export_c
+
+    run = Path(run_dir)
+    model = resolve_model(run)
+    meta = json.loads((run / "meta.json").read_text())
+    dest = DEFAULT_MODEL.parent
+    dest.mkdir(parents=True, exist_ok=True)
+    tmp = dest / "policy.zip.tmp"
+    shutil.copyfile(model, tmp)
+    tmp.replace(DEFAULT_MODEL)
+    record = {"source_run": run.name, "model": model.name, "commit": meta.get("commit"), "seed": meta.get("seed"),
+              "train_seconds": meta.get("train_seconds"), "steps": meta.get("steps"),
+              "best_step": meta.get("best_step"), "final_suite": meta.get("final"),
+              "config": yaml.safe_load((run / "config.yaml").read_text())}
+    (dest / "record.json").write_text(json.dumps(record, indent=2) + "\n")
+    header_dir = Path(__file__).resolve().parent.parent / "firmware" / "sonarfollow" / "src" / "generated"
+    export_c(DEFAULT_MODEL, header_dir)
+    return DEFAULT_MODEL

@@ -63,10 +63,10 @@ reward:                             # weights of the named terms in info["reward
   gap: 1.0                          # 1 − min(|gap − d_safe| / gap_scale_m, 1) while visible
   in_band: 0.5                      # +1 inside the band
   bearing: 0.3                      # −|bearing| / (half cone)  (capped at 1)
-  collision: 10.0                   # −1 on contact (episode terminates)
+  collision: 20.0                   # −1 on contact (episode terminates)
   lost: 0.5                         # −1 while the leader is outside every sonar ray
   effort: 0.05                      # −mean |Δduty|
-  search: 0.3                       # + forward speed / 0.5 m/s while nothing is visible
+  search: 0.1                       # + forward speed / 0.5 m/s while nothing is visible
 
 observation:
   history: 3                        # latest reading pair and the 2 before it

@@ -1,20 +1,20 @@
 # PPO on SonarFollow-v0 (stable-baselines3). `sonarfollow train --config configs/train/ppo.yaml`
 seed: 0
-total_timesteps: 2000000
+total_timesteps: 1600000
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: null             # partial YAML over configs/env/default.yaml (null: the default)
 policy:
   actor: [16, 16]            # exported to the Uno (<= 2 x 32, ReLU); 16x16 meets 16k cycles/inference
   critic: [64, 64]           # stays on the host
-  log_std_init: -2.0
+  log_std_init: -1.0
 ppo:
-  learning_rate: 0.00005
+  learning_rate: 0.0001
   n_steps: 512
   batch_size: 512
   n_epochs: 5
-  gamma: 0.99
+  gamma: 0.98
   gae_lambda: 0.95
-  clip_range: 0.15
+  clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
@@ -25,7 +25,7 @@ behaviour_cloning:           # warm start the actor from the S-path controller
   learning_rate: 0.002
   critic_warmup_steps: 50000 # PPO steps with the cloned actor frozen while the critic learns
 eval:
-  interval_steps: 200000     # fast subset of the suite every this many steps; best model kept
-  seeds: 2                   # per scenario, on the held-out suite seeds
+  interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
+  seeds: 3                   # per scenario, on the held-out suite seeds
   final_seeds: 5             # the full suite at the end
 checkpoint_interval_steps: 100000
