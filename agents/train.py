@@ -71,6 +71,9 @@ class BCConfig(_Strict):
     episodes: int = Field(ge=1)
     epochs: int = Field(ge=1)
     learning_rate: float = Field(gt=0)
+    dagger_iterations: int = Field(ge=0)
+    """Rounds of DAgger: the student drives, the S-path controller (fed the same observations)
+    labels, the data grows and the student is refit — against compounding errors."""
     critic_warmup_steps: int = Field(ge=0)
     """PPO steps with the cloned actor frozen, so the critic learns its values first."""
 
@@ -123,30 +126,37 @@ def _atomic_json(data: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def score(summary: dict) -> float:
-    """Single number to pick the best model: lower gap error, no collisions, no lost target."""
+def score(summary: dict, reference: dict | None = None) -> float:
+    """One number to pick the best model by: the goal is a lower RMS gap error than the
+    reference (the S-path controller on the same episodes) with no more collisions and no more
+    target loss, so whatever exceeds the reference's collision and loss rates costs heavily."""
     rms = summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
-    return -rms - 1.0 * summary["collision_rate"] - 0.3 * summary["lost_rate"]
+    ref_c = reference["collision_rate"] if reference else 0.0
+    ref_l = reference["lost_rate"] if reference else 0.0
+    return (-rms - 2.0 * max(0.0, summary["collision_rate"] - ref_c) - 0.5 * max(0.0, summary["lost_rate"] - ref_l)
+            - 0.1 * summary["collision_rate"] - 0.05 * summary["lost_rate"])
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------
-def collect_s_path(env_cfg: EnvConfig, episodes: int, seed: int):
+def collect_s_path(env_cfg: EnvConfig, episodes: int, seed: int, student=None, round_: int = 0):
+    """S-path-labelled observations. Without ``student`` the S-path controller drives; with
+    it the student drives while the S-path controller, fed the same observations, labels."""
     from sonarfollow.agents.s_path import SPathAgent
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     env = SonarFollowEnv(env_cfg)
-    agent = SPathAgent.from_config(env_cfg)
+    teacher = SPathAgent.from_config(env_cfg)
     names = env_cfg.episode.scenarios
     obs_l, act_l = [], []
     for k in range(episodes):
-        obs, _ = env.reset(seed=500_000 + 1000 * seed + k, options={"scenario": names[k % len(names)]})
-        agent.reset()
+        obs, _ = env.reset(seed=500_000 + 1000 * seed + 100 * round_ + k, options={"scenario": names[k % len(names)]})
+        teacher.reset()
         done = False
         while not done:
-            a = agent.act(obs)
+            label = teacher.act(obs)
             obs_l.append(obs)
-            act_l.append(a)
-            obs, _, term, trunc, _ = env.step(a)
+            act_l.append(label)
+            obs, _, term, trunc, _ = env.step(label if student is None else student.act(obs))
             done = term or trunc
     return np.asarray(obs_l, np.float32), np.asarray(act_l, np.float32)
 
@@ -213,10 +223,14 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             return True
 
         def _evaluate(self) -> None:
+            if "reference" not in state:  # the S-path controller on the same episodes
+                from sonarfollow.agents.s_path import SPathAgent
+
+                state["reference"] = summarise(run_suite_with(SPathAgent.from_config(env_cfg), env_cfg, cfg.eval.seeds))
             agent = PolicyAgent(actor_from_sb3_policy(self.model.policy))
             eps = run_suite_with(agent, env_cfg, cfg.eval.seeds)
             s = summarise(eps)
-            sc = score(s)
+            sc = score(s, state["reference"])
             self.logger.record("eval/score", sc)
             self.logger.record("eval/rms_gap_m", s["rms_gap_m"])
             self.logger.record("eval/collision_rate", s["collision_rate"])
@@ -306,10 +320,17 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                                        "activation_fn": torch.nn.ReLU, "log_std_init": cfg.policy.log_std_init},
                         **p.model_dump())
             if cfg.behaviour_cloning.enabled:
-                obs, act = collect_s_path(env_cfg, cfg.behaviour_cloning.episodes, cfg.seed)
-                loss = behaviour_clone(model, obs, act, cfg.behaviour_cloning, cfg.seed)
-                meta["bc"] = {"samples": len(obs), "final_mse": loss}
-                print(f"behaviour cloning: {len(obs)} S-path samples, final MSE {loss:.4f}")
+                bc = cfg.behaviour_cloning
+                obs, act = collect_s_path(env_cfg, bc.episodes, cfg.seed)
+                loss = behaviour_clone(model, obs, act, bc, cfg.seed)
+                for r in range(1, bc.dagger_iterations + 1):
+                    student = actor_from_sb3_policy(model.policy)
+                    o2, a2 = collect_s_path(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
+                    obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
+                    loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
+                meta["bc"] = {"samples": len(obs), "final_mse": loss, "dagger_iterations": bc.dagger_iterations}
+                print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
+                      f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
         remaining = cfg.total_timesteps - model.num_timesteps
         cb = _make_callback(run_dir, cfg, env_cfg, state, cfg.total_timesteps)
         t0 = time.time()

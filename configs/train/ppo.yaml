@@ -1,29 +1,30 @@
 # PPO on SonarFollow-v0 (stable-baselines3). `sonarfollow train --config configs/train/ppo.yaml`
 seed: 0
-total_timesteps: 1600000
+total_timesteps: 1200000
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: null             # partial YAML over configs/env/default.yaml (null: the default)
 policy:
   actor: [16, 16]            # exported to the Uno (<= 2 x 32, ReLU); 16x16 meets 16k cycles/inference
   critic: [64, 64]           # stays on the host
-  log_std_init: -1.0
+  log_std_init: -1.5
 ppo:
-  learning_rate: 0.0001
+  learning_rate: 0.00003
   n_steps: 512
   batch_size: 512
   n_epochs: 5
   gamma: 0.98
   gae_lambda: 0.95
-  clip_range: 0.2
+  clip_range: 0.1
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
 behaviour_cloning:           # warm start the actor from the S-path controller
   enabled: true
-  episodes: 56               # S-path rollouts (all scenarios, training seeds)
-  epochs: 80
+  episodes: 28               # S-path rollouts per round (all scenarios, training seeds)
+  epochs: 40
   learning_rate: 0.002
-  critic_warmup_steps: 50000 # PPO steps with the cloned actor frozen while the critic learns
+  dagger_iterations: 5       # student drives, S-path labels, refit (against compounding errors)
+  critic_warmup_steps: 100000 # PPO steps with the cloned actor frozen while the critic learns
 eval:
   interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
   seeds: 3                   # per scenario, on the held-out suite seeds

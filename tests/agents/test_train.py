@@ -13,7 +13,7 @@ from sonarfollow.envs.config import ConfigError
 TINY = {
     "total_timesteps": 1024, "n_envs": 2, "checkpoint_interval_steps": 512,
     "ppo": {"n_steps": 256, "batch_size": 128, "n_epochs": 1},
-    "behaviour_cloning": {"episodes": 2, "epochs": 2, "critic_warmup_steps": 256},
+    "behaviour_cloning": {"episodes": 2, "epochs": 2, "dagger_iterations": 1, "critic_warmup_steps": 256},
     "eval": {"interval_steps": 512, "seeds": 1, "final_seeds": 1},
 }
 
