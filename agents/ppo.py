@@ -66,10 +66,14 @@ def ship(run_dir: str | Path) -> Path:
     tmp = dest / "policy.zip.tmp"
     shutil.copyfile(model, tmp)
     tmp.replace(DEFAULT_MODEL)
-    record = {"source_run": run.name, "model": model.name, "commit": meta.get("commit"), "seed": meta.get("seed"),
+    record = {"source_run": str(run), "model": model.name, "commit": meta.get("commit"), "seed": meta.get("seed"),
               "train_seconds": meta.get("train_seconds"), "steps": meta.get("steps"),
               "best_step": meta.get("best_step"), "final_suite": meta.get("final"),
               "config": yaml.safe_load((run / "config.yaml").read_text())}
+    stages = run.parent / "stages.json"  # trained by `sonarfollow run`: its evaluations too
+    if stages.is_file():
+        st = json.loads(stages.read_text())
+        record["final_suite"] = {k: v["result"]["overall"] for k, v in st.items() if "overall" in v.get("result", {})}
     (dest / "record.json").write_text(json.dumps(record, indent=2) + "\n")
     header_dir = Path(__file__).resolve().parent.parent / "firmware" / "sonarfollow" / "src" / "generated"
     export_c(DEFAULT_MODEL, header_dir)

@@ -84,9 +84,11 @@ def build_c_export(model: str | Path | None = None, env_config: str | None = Non
     q = quantize(actor, input_spec_for(env_cfg), calib)
     check_budget(q)
     sha = _sha256(path)
-    header = render_header(q, "sonarfollow export", sha, str(path))
+    root = Path(__file__).resolve().parent.parent
+    shown = path.resolve().relative_to(root) if path.resolve().is_relative_to(root) else path
+    header = render_header(q, "sonarfollow export", sha, str(shown))
     meta = {
-        "model": str(path), "model_sha256": sha, "actor_digest": actor.digest(), "sizes": q.sizes,
+        "model": str(shown), "model_sha256": sha, "actor_digest": actor.digest(), "sizes": q.sizes,
         "flash_bytes": q.flash_bytes(), "sram_bytes": q.sram_bytes(), "act_scales": q.act_scales,
         "max_ticks": q.inputs.max_ticks, "action_gain": q.inputs.action_gain,
         "error_rollouts": action_error(actor, q, calib),

@@ -13,7 +13,11 @@ The arithmetic (the C kernel in ``firmware/src/policy.c`` does exactly this):
   per channel, ``(acc + 2^(s−1)) >> s``, with the half-step folded into the bias, so the kernel
   shifts only: each channel's weight scale is chosen as a power of two times its output scale,
   which costs at most one bit of weight precision and makes requantisation a shift — no
-  multiply, no int64 (which goes through libgcc on AVR).
+  multiply, no int64 (which goes through libgcc on AVR; ``make -C firmware bench-requant``
+  measures the candidates). The alternative — full-precision weights and a per-unit
+  activation scale of weight scale · 2^shift — costs the activations that bit instead, and
+  measured worse on the shipped policy (mean duty error 0.070 against 0.048), whose large
+  second-layer weights amplify activation error.
 * **Activations** are uint8 after ReLU, [0, 255], one scale per unit, calibrated (maximum)
   on rollouts of the float policy on the evaluation scenarios (seeds apart from the suite's);
   each unit's scale is folded into the next layer's weight columns.

@@ -30,7 +30,7 @@ endif
 
 ELF := $(BUILD)/sonarfollow.elf
 
-.PHONY: all build size upload sim clean
+.PHONY: all build size upload sim clean bench-requant
 all: size
 
 build:
@@ -54,3 +54,8 @@ sim/harness: sim/harness.c
 
 clean:
 	rm -rf build-* sim/harness
+
+# requantisation candidates on the ATmega328P (cycles, via simavr's UART console)
+bench-requant:
+	avr-gcc -mmcu=atmega328p -Os -std=gnu11 -Isonarfollow/src bench/requant.c sonarfollow/src/sf_mlp.c -o $(BUILD)-requant.elf
+	timeout 20 simavr -m atmega328p -f 16000000 $(BUILD)-requant.elf 2>&1 | head -1
