@@ -110,6 +110,8 @@ class World:
         space.add(lead, lshape)
         self.leader, self.leader_shape = lead, lshape
         self.leader_speed = 0.0
+        self._leader_vel_angle: float | None = None  # heading of the last velocity written
+        self._leader_w = 0.0  # angular velocity last written (a new kinematic body has 0)
 
         wc = cfg.world
         statics = []
@@ -165,12 +167,18 @@ class World:
     def _drive_leader(self) -> None:
         lead, h = self.leader, self.h
         pos = lead.position
-        v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, lead.angle))
+        ang = lead.angle
+        v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, ang))
         dv = max(-LEADER_ACCEL_M_S2 * h, min(LEADER_ACCEL_M_S2 * h, v_cmd - self.leader_speed))
         self.leader_speed += dv
-        ang = lead.angle
-        lead.velocity = (self.leader_speed * math.cos(ang), self.leader_speed * math.sin(ang))
-        lead.angular_velocity = w_cmd
+        # pymunk's setters are costly from Python: write only what changed (the same values
+        # as writing every step, so the motion is bit for bit the same)
+        if dv != 0.0 or ang != self._leader_vel_angle:
+            lead.velocity = (self.leader_speed * math.cos(ang), self.leader_speed * math.sin(ang))
+            self._leader_vel_angle = ang
+        if w_cmd != self._leader_w:
+            lead.angular_velocity = w_cmd
+            self._leader_w = w_cmd
 
     def step_period(self, duty_l: float, duty_r: float) -> PeriodResult:
         sonar, space, body, lshape = self.sonar, self.space, self.body, self.leader_shape
