@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from sonarfollow.agents.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
 from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, comparison_table, markdown_table, run_suite,
-                                         summarise, summarise_by_scenario, write_results)
+                                         summarise, write_results)
 from sonarfollow.envs import ENV_ID
 from sonarfollow.envs.config import CONFIG_DIR, EnvConfig, _Strict, load_env_config, read_yaml, validate
 

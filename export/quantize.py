@@ -26,7 +26,6 @@ The arithmetic (the C kernel in ``firmware/src/policy.c`` does exactly this):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

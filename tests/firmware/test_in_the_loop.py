@@ -1,7 +1,6 @@
 """The real firmware binary on a simulated ATmega328P, in closed loop with the world."""
 
 import numpy as np
-import pytest
 
 from sonarfollow.agents.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent
