@@ -81,7 +81,8 @@ class FirmwareAgent:
         self.max_seconds = max_seconds
         self.proc: subprocess.Popen | None = None
         self.telemetry: list[Telemetry] = []
-        self.boot: str = ""
+        self.boots: list[str] = []
+        """Every boot line; more than one means the MCU was reset (the watchdog)."""
         self.motor_cycles: list[int] = []
         self._echo = (math.inf, math.inf)
 
@@ -90,7 +91,7 @@ class FirmwareAgent:
         self.close()
         self.proc = subprocess.Popen([str(HARNESS), str(self.elf), str(self.max_seconds)], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
-        self.telemetry, self.motor_cycles, self.boot, self._steps = [], [], "", 0
+        self.telemetry, self.motor_cycles, self.boots, self._steps = [], [], [], 0
         self._until_motor()  # boot, then the first trigger: motors off
 
     def _until_motor(self) -> tuple[int, int]:
@@ -103,7 +104,7 @@ class FirmwareAgent:
             if line.startswith("T "):
                 self.telemetry.append(Telemetry.parse(line))
             elif line.startswith("B "):
-                self.boot = line.strip()
+                self.boots.append(line.strip())
         err = self.proc.stderr.read() if self.proc.stderr else ""
         raise FirmwareError(f"the firmware harness ended unexpectedly: {err.strip()}")
 
@@ -128,6 +129,10 @@ class FirmwareAgent:
     # -- agent interface ------------------------------------------------------------------------
     def reset(self) -> None:
         self._start()
+
+    @property
+    def boot(self) -> str:
+        return self.boots[-1] if self.boots else ""
 
     def episode_stats(self) -> dict:
         """Median cycles per inference and per control step over the periods it drove."""

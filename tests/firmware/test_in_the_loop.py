@@ -90,3 +90,17 @@ def test_integer_s_path_firmware_follows_a_cruise(harness, tmp_path):
     gaps = np.array(ep.trace["gap"][100:])
     assert np.all(np.array(ep.trace["visible"])), "lost the leader"
     assert np.sqrt(np.mean((gaps - 0.5) ** 2)) < 0.2
+
+
+def test_watchdog_resets_a_hung_loop_and_the_motors_stop(harness, tmp_path):
+    elf = make_firmware(tmp_path / "hang", "EXTRA_DEFS=-DSF_TEST_HANG_AT_PERIOD=20")
+    env = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 3.0}}), scenario="cruise")
+    agent = FirmwareAgent(env.cfg, elf=elf)
+    run_episode(agent, env, "cruise", 4)
+    agent.close()
+    assert len(agent.boots) >= 2 and "reset=power-on" in agent.boots[0] and "reset=watchdog" in agent.boots[1]
+    seqs = [t.seq for t in agent.telemetry]
+    restart = seqs.index(0, 1)  # telemetry starts over after the reset
+    assert seqs[restart - 1] == 19
+    assert any(t.pwm != (0, 0) for t in agent.telemetry[:restart])
+    assert agent.telemetry[restart].pwm == (0, 0) and agent.telemetry[restart].mode == 1  # off until a reading

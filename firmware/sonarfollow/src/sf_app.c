@@ -47,6 +47,18 @@ static uint16_t s_seq;
 static sf_reading_t s_read[2];
 static uint16_t s_infer_cycles, s_step_cycles;
 
+/* After a watchdog reset the watchdog stays on (at its shortest timeout) until disabled: do it
+ * first thing, before the core's init() — the Uno's bootloader does too, this also covers a
+ * board flashed over ISP — and keep the reset cause for the boot line. */
+static uint8_t s_reset_cause __attribute__((section(".noinit")));
+void sf_early_init(void) __attribute__((naked, used, section(".init3")));
+void sf_early_init(void)
+{
+    s_reset_cause = MCUSR;
+    MCUSR = 0;
+    wdt_disable();
+}
+
 static void sleep_until(uint32_t t_ms)
 {
     while ((int32_t)(millis() - t_ms) < 0) {
@@ -97,14 +109,24 @@ void sf_app_setup(void)
     sf_uart_puts_P(PSTR("policy model=" SF_POLICY_SHA256 " selftest="));
     if (sf_policy_selftest() != SF_OK) {
         s_mode = MODE_SELFTEST_FAIL; /* refuse to drive: the flashed model is not what was exported */
-        sf_uart_puts_P(PSTR("FAIL\n"));
+        sf_uart_puts_P(PSTR("FAIL"));
     } else {
-        sf_uart_puts_P(PSTR("ok\n"));
+        sf_uart_puts_P(PSTR("ok"));
     }
 #else
-    sf_uart_puts_P(PSTR("s-path\n"));
+    sf_uart_puts_P(PSTR("s-path"));
 #endif
-    wdt_enable(WDTO_250MS);
+    if (s_reset_cause & (1u << WDRF)) {
+        sf_uart_puts_P(PSTR(" reset=watchdog"));
+    } else if (s_reset_cause & (1u << BORF)) {
+        sf_uart_puts_P(PSTR(" reset=brown-out"));
+    } else if (s_reset_cause & (1u << EXTRF)) {
+        sf_uart_puts_P(PSTR(" reset=external"));
+    } else {
+        sf_uart_puts_P(PSTR(" reset=power-on"));
+    }
+    sf_uart_putc('\n');
+    wdt_enable(SF_WATCHDOG);
     s_next_ms = millis();
 }
 
@@ -176,6 +198,12 @@ static void control(void)
 void sf_app_period(void)
 {
     sleep_until(s_next_ms);
+#ifdef SF_TEST_HANG_AT_PERIOD
+    if (s_seq == SF_TEST_HANG_AT_PERIOD) { /* fault injection for the watchdog test */
+        for (;;) {
+        }
+    }
+#endif
     wdt_reset();
     sf_motor_set(s_pwm[0], s_pwm[1]); /* the action of the readings of the last period */
     telemetry();

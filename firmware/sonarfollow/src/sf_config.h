@@ -43,6 +43,10 @@
 #define SF_FALLBACK SF_FALLBACK_STOP
 #endif
 
+/* ---- watchdog: resets a loop that hangs for longer than this (the period is 60 ms);
+ *      tests build with -DSF_TEST_HANG_AT_PERIOD=n to hang on purpose */
+#define SF_WATCHDOG WDTO_250MS
+
 /* ---- controller: the exported int8 policy, or the integer S-path controller */
 #define SF_CONTROLLER_POLICY 1
 #define SF_CONTROLLER_SPATH 2
