@@ -10,6 +10,8 @@ from sonarfollow.agents.actor import ActorMLP, ModelError, load_actor
 
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
 DEFAULT_MODEL = POLICY_DIR / "default" / "policy.zip"
+GENERATED_DIR = Path(__file__).resolve().parent.parent / "firmware" / "sonarfollow" / "src" / "generated"
+"""Where the firmware finds the shipped policy's exported header."""
 
 
 def resolve_model(spec: str | Path | None) -> Path:
@@ -75,6 +77,5 @@ def ship(run_dir: str | Path) -> Path:
         st = json.loads(stages.read_text())
         record["final_suite"] = {k: v["result"]["overall"] for k, v in st.items() if "overall" in v.get("result", {})}
     (dest / "record.json").write_text(json.dumps(record, indent=2) + "\n")
-    header_dir = Path(__file__).resolve().parent.parent / "firmware" / "sonarfollow" / "src" / "generated"
-    export_c(DEFAULT_MODEL, header_dir)
+    export_c(DEFAULT_MODEL, GENERATED_DIR)
     return DEFAULT_MODEL
