@@ -84,6 +84,8 @@ class FirmwareAgent:
         self.boots: list[str] = []
         """Every boot line; more than one means the MCU was reset (the watchdog)."""
         self.motor_cycles: list[int] = []
+        self.motors: list[tuple[int, int]] = []
+        """The motor command read at every left trigger (the start of a period)."""
         self._echo = (math.inf, math.inf)
 
     # -- process ------------------------------------------------------------------------------
@@ -91,7 +93,8 @@ class FirmwareAgent:
         self.close()
         self.proc = subprocess.Popen([str(HARNESS), str(self.elf), str(self.max_seconds)], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
-        self.telemetry, self.motor_cycles, self.boots, self._steps = [], [], [], 0
+        self.telemetry, self.motor_cycles, self.motors, self.boots, self._steps = [], [], [], [], 0
+        self.boot_at: list[int] = []  # index into self.motors of the first trigger after each boot
         self._until_motor()  # boot, then the first trigger: motors off
 
     def _until_motor(self) -> tuple[int, int]:
@@ -100,11 +103,13 @@ class FirmwareAgent:
             if line.startswith("M "):
                 _, cyc, l, r = line.split()
                 self.motor_cycles.append(int(cyc))
+                self.motors.append((int(l), int(r)))
                 return int(l), int(r)
             if line.startswith("T "):
                 self.telemetry.append(Telemetry.parse(line))
             elif line.startswith("B "):
                 self.boots.append(line.strip())
+                self.boot_at.append(len(self.motors))
         err = self.proc.stderr.read() if self.proc.stderr else ""
         raise FirmwareError(f"the firmware harness ended unexpectedly: {err.strip()}")
 

@@ -18,7 +18,7 @@ def _reference_pwm(q, telemetry):
     hist = [spec.max_ticks] * spec.n_ranges
     prev = [0, 0]
     checked = 0
-    for t in telemetry[1:]:  # line 0 is printed before any reading
+    for t in telemetry:
         pair = [tk if st == 0 else spec.max_ticks for tk, st in zip(t.ticks, t.status)]
         hist = pair + hist[:-2]
         if t.mode == 0:
@@ -38,8 +38,11 @@ def test_firmware_commands_equal_the_int8_reference(harness, policy_export, poli
         run_episode(agent, env, scenario, seed)
         assert "selftest=ok" in agent.boot
         assert _reference_pwm(q, agent.telemetry) >= 90
-        cycles = [t.infer_cycles for t in agent.telemetry[1:] if t.mode == 0]
-        steps = [t.step_cycles for t in agent.telemetry[1:] if t.mode == 0]
+        cycles = [t.infer_cycles for t in agent.telemetry if t.mode == 0]
+        steps = [t.step_cycles for t in agent.telemetry if t.mode == 0]
+        # the command computed in a period is the one applied at the next period's start
+        assert [t.pwm for t in agent.telemetry[:-1]] == agent.motors[1:len(agent.telemetry)]
+        assert agent.motors[0] == (0, 0)  # motors off from reset until the first reading
         print(f"{scenario}: inference {int(np.median(cycles))} cycles, control step {int(np.median(steps))} cycles")
     agent.close()
 
@@ -103,4 +106,4 @@ def test_watchdog_resets_a_hung_loop_and_the_motors_stop(harness, tmp_path):
     restart = seqs.index(0, 1)  # telemetry starts over after the reset
     assert seqs[restart - 1] == 19
     assert any(t.pwm != (0, 0) for t in agent.telemetry[:restart])
-    assert agent.telemetry[restart].pwm == (0, 0) and agent.telemetry[restart].mode == 1  # off until a reading
+    assert agent.motors[agent.boot_at[1]] == (0, 0)  # after the reset: off until the first reading

@@ -42,7 +42,7 @@ static int16_t s_pwm[2];                /* computed last period, applied at this
 static uint8_t s_mode = MODE_WAIT_FIRST;
 static uint8_t s_started;
 static uint16_t s_silent_ms, s_lost_ms;
-static uint32_t s_next_ms;
+static uint32_t s_next_us; /* start of the next period, micros() */
 static uint16_t s_seq;
 static sf_reading_t s_read[2];
 static uint16_t s_infer_cycles, s_step_cycles;
@@ -59,10 +59,14 @@ void sf_early_init(void)
     wdt_disable();
 }
 
-static void sleep_until(uint32_t t_ms)
+/* Sleep until t_us (micros()): in idle sleep while the 1 ms Timer0 tick can still wake us in
+ * time, then poll the last stretch, so periods start to a few microseconds. */
+static void sleep_until(uint32_t t_us)
 {
-    while ((int32_t)(millis() - t_ms) < 0) {
+    while ((int32_t)(t_us - micros()) > 1100) {
         sleep_mode();
+    }
+    while ((int32_t)(micros() - t_us) < 0) {
     }
 }
 
@@ -127,7 +131,7 @@ void sf_app_setup(void)
     }
     sf_uart_putc('\n');
     wdt_enable(SF_WATCHDOG);
-    s_next_ms = millis();
+    s_next_us = micros();
 }
 
 static void fallback(int16_t pwm[2])
@@ -197,7 +201,7 @@ static void control(void)
 
 void sf_app_period(void)
 {
-    sleep_until(s_next_ms);
+    sleep_until(s_next_us);
 #ifdef SF_TEST_HANG_AT_PERIOD
     if (s_seq == SF_TEST_HANG_AT_PERIOD) { /* fault injection for the watchdog test */
         for (;;) {
@@ -206,11 +210,11 @@ void sf_app_period(void)
 #endif
     wdt_reset();
     sf_motor_set(s_pwm[0], s_pwm[1]); /* the action of the readings of the last period */
-    telemetry();
-    s_seq++;
     s_read[0] = sf_sonar_measure(0);
-    sleep_until(s_next_ms + SF_SECOND_SONAR_MS);
+    sleep_until(s_next_us + SF_SECOND_SONAR_MS * 1000UL);
     s_read[1] = sf_sonar_measure(1);
     control();
-    s_next_ms += SF_CONTROL_PERIOD_MS;
+    telemetry(); /* this period's readings and the command they gave (applied next period) */
+    s_seq++;
+    s_next_us += SF_CONTROL_PERIOD_MS * 1000UL;
 }
