@@ -142,7 +142,7 @@ class SonarFollowEnv(gym.Env):
         self._hist = [pair] * self.history
         obs = self._obs()
         zero = dict.fromkeys(REWARD_TERMS, 0.0)
-        info = self._info(res, zero, self.world.gap_m(), self.world.bearing_rad())
+        info = self._info(res, zero, *self.world.gap_and_bearing())
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -164,7 +164,7 @@ class SonarFollowEnv(gym.Env):
         self._hist.pop()
         effort = 0.5 * (abs(dl - self.prev_action[0]) + abs(dr - self.prev_action[1]))
         self.prev_action = (dl, dr)
-        gap, bearing = self.world.gap_m(), self.world.bearing_rad()
+        gap, bearing = self.world.gap_and_bearing()
         rewards = self._rewards(res, effort, gap, bearing)
         info = self._info(res, rewards, gap, bearing)
         terminated = res.collided

@@ -220,15 +220,16 @@ class World:
         ang = b.angle
         return b.position.x + self.nose_m * math.cos(ang), b.position.y + self.nose_m * math.sin(ang)
 
-    def gap_m(self) -> float:
-        """Distance from the follower's bumper midpoint to the leader's hull [m]."""
-        return self.leader_shape.point_query(self.bumper_point()).distance
-
-    def bearing_rad(self) -> float:
-        """Angle of the leader's centre seen from the bumper, relative to the heading."""
-        bx, by = self.bumper_point()
+    def gap_and_bearing(self) -> tuple[float, float]:
+        """Distance from the follower's bumper midpoint to the leader's hull [m], and the angle
+        of the leader's centre seen from there relative to the heading [rad]."""
+        bx, by = bump = self.bumper_point()
         lp = self.leader.position
-        return math.remainder(math.atan2(lp.y - by, lp.x - bx) - self.body.angle, 2 * math.pi)
+        gap = self.leader_shape.point_query(bump).distance
+        return gap, math.remainder(math.atan2(lp.y - by, lp.x - bx) - self.body.angle, 2 * math.pi)
+
+    def gap_m(self) -> float:
+        return self.gap_and_bearing()[0]
 
     def follower_pose(self) -> tuple[float, float, float]:
         b = self.body
