@@ -78,9 +78,10 @@ def test_observation_is_only_what_the_uno_has():
     obs, _ = env.reset(seed=0)
     assert obs.shape == (8,)
     assert env.observation_space.contains(obs)
+    prev = obs
     obs, *_ = env.step(np.array([0.3, -0.2]))
     np.testing.assert_array_equal(obs[-2:], np.float32([0.3, -0.2]))
-    assert obs[2:4].tolist() == pytest.approx(obs[2:4].tolist())
+    np.testing.assert_array_equal(obs[2:6], prev[0:4])  # the history shifts by one reading pair
 
 
 def test_nan_action_raises_and_out_of_range_is_clipped():
