@@ -57,44 +57,54 @@ class SkidSteer:
         self.mu_l = cfg.mu_lateral * friction_scale
         self.k_s = cfg.friction_smoothing_s_per_m
         self.motor = motor
-        # flattened per-wheel constants for the hot loop
-        self._w = tuple((w.x, w.y, self.mu_s * w.normal_n, self.mu_l * w.normal_n, w.left) for w in self.wheels)
+        # flattened per-wheel constants for the hot loop: x, y, μ_s·N·2/π, μ_l·N·2/π, the same
+        # times k_s, and the side (0 left, 1 right)
+        self._w = tuple(
+            (w.x, w.y, self.mu_s * w.normal_n * _TWO_OVER_PI, self.mu_l * w.normal_n * _TWO_OVER_PI,
+             self.mu_s * w.normal_n * _TWO_OVER_PI * self.k_s, self.mu_l * w.normal_n * _TWO_OVER_PI * self.k_s,
+             0 if w.left else 1)
+            for w in self.wheels)
 
     def wheel_speeds(self, vx: float, w: float) -> tuple[float, float]:
         """Side wheel angular speeds [rad/s] from body speed and yaw rate (no longitudinal slip)."""
         return (vx - self.c * w) / self.r, (vx + self.c * w) / self.r
 
     def wrench(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float):
-        """Body-frame wrench (F_x, F_y, M_z), its Jacobian terms and the side currents."""
+        """Body-frame wrench (F_x, F_y, M_z), its Jacobian terms and the side currents.
+
+        The Jacobian terms are Σ D_x, Σ D_x·y, Σ D_x·y², Σ D_y, Σ D_y·x, Σ D_y·x² over the
+        wheels, with D_x = ∂(−F_x,i)/∂v_x,i and D_y = ∂(−F_y,i)/∂v_y,i.
+        """
         r, ks = self.r, self.k_s
         wl, wr = self.wheel_speeds(vx, w)
         tl, dtl, il = self.motor.torque(duty_l, wl)
         tr, dtr, ir = self.motor.torque(duty_r, wr)
         inv2r = 0.5 / r
+        side = ((tl * inv2r, dtl * inv2r / r), (tr * inv2r, dtr * inv2r / r))
+        atan = math.atan
         fx_t = fy_t = mz = 0.0
         sdx = sdxy = sdxyy = sdy = sdyx = sdyxx = 0.0
-        for x, y, fs, fl, left in self._w:
-            vxi = vx - w * y
-            vyi = vy + w * x
-            if left:
-                trac, dtrac = tl * inv2r, dtl * inv2r / r
-            else:
-                trac, dtrac = tr * inv2r, dtr * inv2r / r
-            kx = ks * vxi
-            ky = ks * vyi
-            fxi = trac - fs * _TWO_OVER_PI * math.atan(kx)
-            fyi = -fl * _TWO_OVER_PI * math.atan(ky)
-            dx = fs * _TWO_OVER_PI * ks / (1.0 + kx * kx) - dtrac
-            dy = fl * _TWO_OVER_PI * ks / (1.0 + ky * ky)
+        # hot loop (4 wheels × 4 substeps per env step): per-wheel constants pre-multiplied in
+        # the same order as written out, so the result is the same to the last bit
+        for x, y, fs2, fl2, fs2k, fl2k, i in self._w:
+            trac, dtrac = side[i]
+            kx = ks * (vx - w * y)
+            ky = ks * (vy + w * x)
+            fxi = trac - fs2 * atan(kx)
+            fyi = -fl2 * atan(ky)
+            dx = fs2k / (1.0 + kx * kx) - dtrac
+            dy = fl2k / (1.0 + ky * ky)
             fx_t += fxi
             fy_t += fyi
             mz += x * fyi - y * fxi
+            dxy = dx * y
+            dyx = dy * x
             sdx += dx
-            sdxy += dx * y
-            sdxyy += dx * y * y
+            sdxy += dxy
+            sdxyy += dxy * y
             sdy += dy
-            sdyx += dy * x
-            sdyxx += dy * x * x
+            sdyx += dyx
+            sdyxx += dyx * x
         return (fx_t, fy_t, mz), (sdx, sdxy, sdxyy, sdy, sdyx, sdyxx), (il, ir)
 
     def velocity_step(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float, h: float):

@@ -2,7 +2,9 @@
 
 A scenario draws its parameters from the ``rng`` it is built with, gives the leader's start
 pose relative to the follower (which starts at the origin facing +x), and answers
-``command(t, pose) -> (v [m/s], ω [rad/s])``. The leader's actual speed follows the command
+``command(t, pose) -> (v [m/s], ω [rad/s])``, where ``pose`` is the leader's (x, y, θ) for a
+scenario that declares ``uses_pose`` and None otherwise (reading it from pymunk every physics
+step costs more than the rest of the leader). The leader's actual speed follows the command
 with a bounded acceleration. Plain Python: no pymunk, no Gymnasium.
 """
 
@@ -20,6 +22,7 @@ LEADER_ACCEL_M_S2 = 1.0
 
 class Scenario:
     name = ""
+    uses_pose = False
 
     def __init__(self, rng: np.random.Generator, cfg: LeaderConfig, follower_nose_m: float):
         self.rng = rng
@@ -35,7 +38,7 @@ class Scenario:
     def setup(self) -> None:
         pass
 
-    def command(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+    def command(self, t: float, pose: tuple[float, float, float] | None) -> tuple[float, float]:
         raise NotImplementedError
 
     def u(self, lo: float, hi: float) -> float:
@@ -125,6 +128,7 @@ class AbsentThenAppearing(Scenario):
     and turns to lead."""
 
     name = "absent_then_appearing"
+    uses_pose = True
 
     def setup(self):
         side = self.sign()

@@ -142,7 +142,7 @@ class SonarFollowEnv(gym.Env):
         self._hist = [pair] * self.history
         obs = self._obs()
         zero = dict.fromkeys(REWARD_TERMS, 0.0)
-        info = self._info(res, zero, *self.world.gap_and_bearing())
+        info = self._info(res, zero, self._truth())
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -153,10 +153,11 @@ class SonarFollowEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must have 2 elements (left, right duty), got shape {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        dl = min(1.0, max(-1.0, float(a[0])))
-        dr = min(1.0, max(-1.0, float(a[1])))
+        dl, dr = a.tolist()
+        if not (math.isfinite(dl) and math.isfinite(dr)):
+            raise ValueError(f"action must be finite, got {[dl, dr]}")
+        dl = min(1.0, max(-1.0, dl))
+        dr = min(1.0, max(-1.0, dr))
         res = self.world.step_period(dl, dr)
         self.steps += 1
         mt = self.max_ticks
@@ -164,9 +165,9 @@ class SonarFollowEnv(gym.Env):
         self._hist.pop()
         effort = 0.5 * (abs(dl - self.prev_action[0]) + abs(dr - self.prev_action[1]))
         self.prev_action = (dl, dr)
-        gap, bearing = self.world.gap_and_bearing()
-        rewards = self._rewards(res, effort, gap, bearing)
-        info = self._info(res, rewards, gap, bearing)
+        truth = self._truth()
+        rewards = self._rewards(res, effort, truth[0], truth[1])
+        info = self._info(res, rewards, truth)
         terminated = res.collided
         truncated = self.steps >= self.max_steps
         if self.render_mode == "human":
@@ -195,8 +196,15 @@ class SonarFollowEnv(gym.Env):
             "search": 0.0 if vis else w_search * max(0.0, min(self.world.body_velocity()[0] / 0.5, 1.0)),
         }
 
-    def _info(self, res, rewards, gap: float, bearing: float) -> dict[str, Any]:
+    def _truth(self) -> tuple[float, float, tuple, tuple]:
+        """Gap, bearing and both poses, each read from the world once."""
         w = self.world
+        fpose, lpose = w.follower_pose(), w.leader_pose()
+        return (*w.gap_and_bearing(fpose, lpose), fpose, lpose)
+
+    def _info(self, res, rewards, truth) -> dict[str, Any]:
+        w = self.world
+        gap, bearing, fpose, lpose = truth
         return {
             "rewards": rewards,
             "gap_m": gap,
@@ -206,8 +214,8 @@ class SonarFollowEnv(gym.Env):
             "ticks": res.ticks,
             "echo_us": res.echo_us,
             "energy_j": res.energy_j,
-            "follower_pose": w.follower_pose(),
-            "leader_pose": w.leader_pose(),
+            "follower_pose": fpose,
+            "leader_pose": lpose,
             "scenario": w.scenario.name,
             "t_s": w.t,
         }

@@ -109,6 +109,7 @@ class World:
         lshape.collision_type = LEADER_TYPE
         space.add(lead, lshape)
         self.leader, self.leader_shape = lead, lshape
+        self._leader_half = (lc.length_m / 2, lc.width_m / 2)
         self.leader_speed = 0.0
         self._leader_vel_angle: float | None = None  # heading of the last velocity written
         self._leader_w = 0.0  # angular velocity last written (a new kinematic body has 0)
@@ -166,9 +167,12 @@ class World:
 
     def _drive_leader(self) -> None:
         lead, h = self.leader, self.h
-        pos = lead.position
         ang = lead.angle
-        v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, ang))
+        if self.scenario.uses_pose:
+            pos = lead.position
+            v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, ang))
+        else:
+            v_cmd, w_cmd = self.scenario.command(self.t, None)
         dv = max(-LEADER_ACCEL_M_S2 * h, min(LEADER_ACCEL_M_S2 * h, v_cmd - self.leader_speed))
         self.leader_speed += dv
         # pymunk's setters are costly from Python: write only what changed (the same values
@@ -216,17 +220,27 @@ class World:
 
     # -- ground truth (for rewards and evaluation, never for observations) ---------------------
     def bumper_point(self) -> tuple[float, float]:
-        b = self.body
-        ang = b.angle
-        return b.position.x + self.nose_m * math.cos(ang), b.position.y + self.nose_m * math.sin(ang)
+        x, y, ang = self.follower_pose()
+        return x + self.nose_m * math.cos(ang), y + self.nose_m * math.sin(ang)
 
-    def gap_and_bearing(self) -> tuple[float, float]:
-        """Distance from the follower's bumper midpoint to the leader's hull [m], and the angle
-        of the leader's centre seen from there relative to the heading [rad]."""
-        bx, by = bump = self.bumper_point()
-        lp = self.leader.position
-        gap = self.leader_shape.point_query(bump).distance
-        return gap, math.remainder(math.atan2(lp.y - by, lp.x - bx) - self.body.angle, 2 * math.pi)
+    def gap_and_bearing(self, follower: tuple[float, float, float] | None = None,
+                        leader: tuple[float, float, float] | None = None) -> tuple[float, float]:
+        """Distance from the follower's bumper midpoint to the leader's hull [m] (negative when
+        inside it), and the angle of the leader's centre seen from there relative to the
+        heading [rad]. ``follower`` and ``leader`` are the poses if the caller has read them.
+
+        The hull is the leader's box, so the distance is plain geometry in the leader's frame
+        (the same as pymunk's ``point_query`` to rounding, at a third of its cost).
+        """
+        fx, fy, fth = follower or self.follower_pose()
+        lx, ly, lth = leader or self.leader_pose()
+        bx, by = fx + self.nose_m * math.cos(fth), fy + self.nose_m * math.sin(fth)
+        dx, dy = bx - lx, by - ly
+        c, s = math.cos(lth), math.sin(lth)
+        u = abs(c * dx + s * dy) - self._leader_half[0]
+        v = abs(c * dy - s * dx) - self._leader_half[1]
+        gap = math.hypot(max(u, 0.0), max(v, 0.0)) if u > 0.0 or v > 0.0 else max(u, v)
+        return gap, math.remainder(math.atan2(-dy, -dx) - fth, 2 * math.pi)
 
     def gap_m(self) -> float:
         return self.gap_and_bearing()[0]

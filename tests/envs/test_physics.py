@@ -121,3 +121,18 @@ def test_stiff_friction_stable_at_large_step():
     for _ in range(200):
         w.step_period(-0.7, 0.9)
     assert all(math.isfinite(v) and abs(v) < 20 for v in w.body_velocity())
+
+
+def test_gap_is_the_distance_to_the_leader_hull_as_pymunk_measures_it(quiet_cfg):
+    """The analytic box distance behind the reward and the metrics equals pymunk's query,
+    outside the hull (positive), inside it (negative) and at any leader heading."""
+    rng = np.random.default_rng(3)
+    w = World(quiet_cfg, rng, "cruise")
+    for _ in range(300):
+        w.place_leader(*rng.uniform(-1.0, 1.0, 2), rng.uniform(-math.pi, math.pi))
+        gap, bearing = w.gap_and_bearing()
+        bx, by = w.bumper_point()
+        assert gap == pytest.approx(w.leader_shape.point_query((bx, by)).distance, abs=1e-12)
+        lx, ly, _ = w.leader_pose()
+        assert bearing == pytest.approx(math.remainder(math.atan2(ly - by, lx - bx) - w.body.angle, 2 * math.pi),
+                                        abs=1e-12)
