@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="run the fixed scenario suite and write metrics and plots")
     e.add_argument("--agent", default="s-path",
-                   help="s-path | firmware | int8[:MODEL] | path to a trained policy (run folder or .zip)")
+                   help="s-path | firmware[:ELF] | int8[:MODEL] | path to a trained policy (run folder or .zip)")
     e.add_argument("--seeds", type=int, default=5, help="held-out seeds per scenario")
     e.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     e.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml")

@@ -21,15 +21,17 @@ class Agent(Protocol):
 
 
 def make_agent(spec: str, env_cfg, **kw) -> Agent:
-    """Build an agent from its command-line spec: ``s-path``, ``firmware``, ``int8[:MODEL]``,
+    """Build an agent from its command-line spec: ``s-path``, ``firmware[:ELF]``, ``int8[:MODEL]``,
     ``ppo``/``default`` (the shipped policy) or a trained model (a run folder or a ``.zip``)."""
     if spec == "s-path":
         from sonarfollow.agents.s_path import SPathAgent
 
         return SPathAgent.from_config(env_cfg, **kw)
-    if spec == "firmware":
+    if spec == "firmware" or spec.startswith("firmware:"):
         from sonarfollow.agents.firmware_agent import FirmwareAgent
 
+        if spec != "firmware":
+            kw["elf"] = spec[len("firmware:"):]
         return FirmwareAgent(env_cfg, **kw)
     if spec == "ppo":
         spec = "default"

@@ -20,6 +20,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 import time
 from datetime import datetime
 from pathlib import Path
@@ -307,6 +308,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
     vec_kw = {"start_method": "fork"} if vec_cls is SubprocVecEnv else {}
     venv = make_vec_env(SonarFollowEnv, n_envs=cfg.n_envs, seed=cfg.seed * 1000 + state.get("resumes", 0) * 100,
                         env_kwargs={"config": env_cfg}, vec_env_cls=vec_cls, vec_env_kwargs=vec_kw)
+    cb = None
     try:
         if resume is not None:
             model = PPO.load(run_dir / "checkpoints" / "latest.zip", env=venv, device="cpu",
@@ -340,7 +342,14 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         _atomic_save(model, run_dir / "final_model.zip")
         if not (run_dir / "best_model.zip").exists():
             _atomic_save(model, run_dir / "best_model.zip")
+    except KeyboardInterrupt:
+        ck = run_dir / "checkpoints" / "latest.zip"
+        print(f"\ninterrupted; {'continue with: sonarfollow train --resume ' + str(run_dir) if ck.is_file() else 'no checkpoint was written yet'}",
+              file=sys.stderr)
+        raise
     finally:
+        if cb is not None and hasattr(cb, "bar"):
+            cb.bar.close()  # SB3 calls _on_training_end only when learn() returns
         venv.close()
     meta.update(steps=model.num_timesteps, best_score=state.get("best_score"), best_step=state.get("best_step"),
                 curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start)

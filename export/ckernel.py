@@ -1,4 +1,5 @@
-"""Build and call the firmware's C kernel on the host (ctypes, or a sanitizer test binary)."""
+"""Build and call the firmware's C code on the host (ctypes, or a sanitizer test binary): the
+int8 policy kernel, and the integer S-path controller."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ SRC = FIRMWARE / "sonarfollow" / "src"
 HOST = FIRMWARE / "host"
 WARN = ["-std=c11", "-Wall", "-Wextra", "-Wconversion", "-Wsign-conversion", "-Werror"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
+UBSAN = ["-fsanitize=undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
 
 
 def compiler() -> str:
@@ -44,10 +46,14 @@ def build(q: QuantModel, out: Path, kind: str = "shared", sanitize: bool = False
     else:
         target, extra = out / "sf_policy_cli", []
         srcs.append(HOST / "sf_policy_cli.c")
-    cmd = [compiler(), *flags, *extra, f"-I{out}", f"-I{SRC}", *map(str, srcs), "-o", str(target)]
+    return _compile([*flags, *extra, f"-I{out}", f"-I{SRC}", *map(str, srcs)], target)
+
+
+def _compile(args: list[str], target: Path) -> Path:
+    cmd = [compiler(), *args, "-o", str(target)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
-        raise RuntimeError(f"compiling the C kernel failed:\n{' '.join(cmd)}\n{res.stderr}")
+        raise RuntimeError(f"compiling {target.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
     return target
 
 
@@ -80,3 +86,35 @@ def run_cli(binary: Path, x: np.ndarray, n_out: int = 2) -> np.ndarray:
     if res.returncode != 0:
         raise RuntimeError(f"{binary.name} exited {res.returncode}: {res.stderr.decode(errors='replace')}")
     return np.frombuffer(res.stdout, dtype="<i2").reshape(-1, n_out).astype(np.int64)
+
+
+class CSPath:
+    """The firmware's integer S-path controller (``sf_spath.c``) built for the host, with
+    UBSan (a signed overflow aborts) unless ``sanitize`` is off. One instance holds the
+    controller's state: :meth:`reset`, then :meth:`step` once per control period."""
+
+    def __init__(self, sanitize: bool = True):
+        self._dir = tempfile.TemporaryDirectory(prefix="sfspath-")
+        target = Path(self._dir.name) / "libsfspath.so"
+        flags = WARN + (UBSAN if sanitize else ["-O2"])
+        self.lib = ctypes.CDLL(str(_compile([*flags, "-shared", "-fPIC", f"-I{SRC}", str(SRC / "sf_spath.c")], target)))
+        self.lib.sf_spath_step.argtypes = [ctypes.c_uint16, ctypes.c_uint16, ctypes.POINTER(ctypes.c_int16)]
+        self.lib.sf_triangulate.argtypes = [ctypes.c_int32, ctypes.c_int32,
+                                            ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_int32)]
+        self.lib.sf_triangulate.restype = ctypes.c_uint8
+        self._pwm = (ctypes.c_int16 * 2)()
+        self.reset()
+
+    def reset(self) -> None:
+        self.lib.sf_spath_reset()
+
+    def step(self, ticks_left: int, ticks_right: int) -> tuple[int, int]:
+        """PWM (left, right) in [−255, 255] for one period's readings (0 = no echo)."""
+        self.lib.sf_spath_step(ticks_left, ticks_right, self._pwm)
+        return self._pwm[0], self._pwm[1]
+
+    def triangulate(self, d_left: int, d_right: int) -> tuple[int, int] | None:
+        """``sf_triangulate`` on ranges in the controller's sub-millimetre unit."""
+        fwd, lat = ctypes.c_int32(), ctypes.c_int32()
+        ok = self.lib.sf_triangulate(d_left, d_right, ctypes.byref(fwd), ctypes.byref(lat))
+        return (fwd.value, lat.value) if ok else None

@@ -11,7 +11,8 @@
 CONTROLLER ?= policy
 FALLBACK   ?= stop
 BUILD      ?= build-$(CONTROLLER)
-BUILD      := $(abspath $(BUILD))
+# override: also when BUILD is given (maybe relative) on the command line
+override BUILD := $(abspath $(BUILD))
 PORT       ?= /dev/ttyACM0
 POLICY     ?=
 EXTRA_DEFS ?=

@@ -55,7 +55,7 @@ def test_s_path_parameters_match_the_python_configs():
     from sonarfollow.envs.config import load_env_config
 
     text = (FIRMWARE_DIR / "sonarfollow" / "src" / "sf_spath_params.h").read_text()
-    p = {m.group(1): int(m.group(2)) for m in re.finditer(r"#define SF_SP_(\w+) (-?\d+)L?", text)}
+    p = {m.group(1): int(m.group(2)) for m in re.finditer(r"#define SF_SP_(\w+) (?:INT32_C\()?(-?\d+)\)?", text)}
     sp, env = load_s_path_config(), load_env_config()
     assert p["BASELINE_MM"] == round(env.sonar.baseline_m * 1000)
     assert p["SAFETY_MM"] == round(sp.safety_distance_m * 1000)
@@ -68,6 +68,7 @@ def test_s_path_parameters_match_the_python_configs():
     assert (p["SEARCH_X_MM"], p["SEARCH_Y_MM"]) == tuple(round(v * 1000) for v in sp.search_point_m)
     assert p["HALF_TRACK_MM"] == round(env.robot.half_track_m * 1000)
     assert p["WHEEL_R_MM"] == round(env.robot.wheel_radius_m * 1000)
+    assert sp.path_gain == 1.0, "sf_spath.c takes the path length k = the remaining distance (path_gain 1)"
     m = env.motor
     pwm_per_rad_s = 255 * m.gear_ratio * m.back_emf_v_s_per_rad / m.battery_v
     assert p["PWM_PER_RAD_S_Q8"] == round(pwm_per_rad_s * 256)

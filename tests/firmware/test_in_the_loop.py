@@ -6,6 +6,7 @@ from sonarfollow.agents.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.export.ckernel import CSPath
 from sonarfollow.export.quantize import forward_int
 from tests.firmware.conftest import make_firmware
 
@@ -89,6 +90,13 @@ def test_integer_s_path_firmware_follows_a_cruise(harness, tmp_path):
     ep = run_episode(agent, env, "cruise", 3)
     agent.close()
     assert "ctrl=s-path" in agent.boot
+    # the AVR build computes what the host build of the same C computes, period by period
+    host = CSPath()
+    run = [t for t in agent.telemetry if t.mode == 0]
+    for t in run:
+        ticks = [tk if st == 0 else 0 for tk, st in zip(t.ticks, t.status)]
+        assert host.step(*ticks) == t.pwm, f"period {t.seq}"
+    assert len(run) >= 240
     assert not ep.collision
     gaps = np.array(ep.trace["gap"][100:])
     assert np.all(np.array(ep.trace["visible"])), "lost the leader"

@@ -15,8 +15,9 @@ void sf_spath_step(uint16_t ticks_l, uint16_t ticks_r, int16_t pwm[2]);
 
 /* exposed for tests */
 uint32_t sf_isqrt32(uint32_t x);
-/* forward/lateral (mm) of the leader from two ranges (mm); 0 if no valid triangle */
-uint8_t sf_triangulate(int32_t dl_mm, int32_t dr_mm, int32_t *fwd_mm, int32_t *lat_mm);
+/* forward/lateral of the leader from two ranges, all in 1/SF_SP_SUB mm (sf_spath_params.h);
+ * 0 if no valid triangle */
+uint8_t sf_triangulate(int32_t dl, int32_t dr, int32_t *fwd, int32_t *lat);
 
 #ifdef __cplusplus
 }
