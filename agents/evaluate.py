@@ -7,12 +7,15 @@ Metric definitions (also in the README):
 * ``in_band`` — fraction of all steps with |gap − d_safe| ≤ 5 cm.
 * ``collision_rate`` — fraction of episodes that end in a contact.
 * ``lost_rate`` — fraction of episodes in which the leader, once seen, stays out of every
-  sonar ray for ``LOST_AFTER_S`` (2 s) on end.
+  sonar ray for ``LOST_AFTER_S`` (2 s) on end — or is never seen at all (a follower that never
+  acquires the leader has lost it from the start, not kept it).
 * ``dduty`` — mean over steps of ½(|Δduty_L| + |Δduty_R|).
 * ``energy_j`` — electrical energy drawn by both motors per episode, mean [J].
 
 Seeds: episode k of scenario i uses ``EVAL_SEED_BASE + 1000·i + k``; training uses seeds below
-``EVAL_SEED_BASE``, so the suite is always held out.
+``EVAL_SEED_BASE``, so the suite is always held out. Picking the best model while training
+runs the same scenarios on ``VALIDATION_SEED_BASE`` seeds, apart from both: the suite's
+figures are never the ones a model was chosen by.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from sonarfollow.envs.config import EnvConfig, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
 EVAL_SEED_BASE = 1_000_000
+VALIDATION_SEED_BASE = 2_000_000
 LOST_AFTER_S = 2.0
 METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "dduty", "energy_j")
 HEADERS = {"rms_gap_m": "RMS gap err [m]", "in_band": "in ±5 cm", "collision_rate": "collisions",
@@ -55,8 +59,10 @@ class Episode:
     """What the agent reports of itself (the firmware: cycles per inference and step)."""
 
 
-def suite(env_cfg: EnvConfig, seeds_per_scenario: int) -> list[tuple[str, int]]:
-    return [(sc, EVAL_SEED_BASE + 1000 * i + k)
+def suite(env_cfg: EnvConfig, seeds_per_scenario: int, base: int = EVAL_SEED_BASE) -> list[tuple[str, int]]:
+    if not 0 < seeds_per_scenario <= 1000:
+        raise ValueError(f"seeds per scenario must be in 1..1000, got {seeds_per_scenario}")
+    return [(sc, base + 1000 * i + k)
             for i, sc in enumerate(env_cfg.episode.scenarios) for k in range(seeds_per_scenario)]
 
 
@@ -92,6 +98,7 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
         ep.lost |= seen and unseen_run >= lost_steps
         for k, v in zip(tr, (info["t_s"], gap, vis, *info["follower_pose"][:2], *info["leader_pose"][:2], *action)):
             tr[k].append(float(v))
+    ep.lost |= not seen  # never acquired
     ep.trace = tr
     stats = getattr(agent, "episode_stats", None)
     if stats is not None:

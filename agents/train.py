@@ -2,7 +2,8 @@
 
 Thin by design: the algorithm is SB3's; this module is configuration, env construction, the
 behaviour-cloning warm start from the S-path controller, callbacks (progress, periodic
-evaluation on the suite's held-out seeds with best-model keeping, atomic checkpoints) and the
+evaluation on the suite's scenarios with validation seeds and best-model keeping, atomic
+checkpoints) and the
 run folder ``runs/{env}__{config}__{seed}__{time}/``::
 
     config.yaml        the training config as run (plus the env config it resolved to)
@@ -31,7 +32,7 @@ from pydantic import Field, model_validator
 from tqdm import tqdm
 
 from sonarfollow.agents.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
-from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, comparison_table, markdown_table, run_suite,
+from sonarfollow.agents.evaluate import (VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
                                          summarise, write_results)
 from sonarfollow.envs import ENV_ID
 from sonarfollow.envs.config import CONFIG_DIR, EnvConfig, _Strict, load_env_config, read_yaml, validate
@@ -86,7 +87,7 @@ class EvalConfig(_Strict):
 
 
 class TrainConfig(_Strict):
-    seed: int = Field(ge=0, lt=EVAL_SEED_BASE // 1000)
+    seed: int = Field(ge=0, lt=400)  # keeps every training seed (envs, behaviour cloning) < 900,000
     total_timesteps: int = Field(ge=1)
     n_envs: int = Field(ge=1, le=64)
     env_config: str | None = None
@@ -257,12 +258,13 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
 
 
 def run_suite_with(agent, env_cfg: EnvConfig, seeds: int):
-    """The suite's episodes for an in-memory agent (serial: it runs inside the training loop)."""
+    """The suite's scenarios on validation seeds for an in-memory agent (serial: it runs inside
+    the training loop)."""
     from sonarfollow.agents.evaluate import run_episode, suite
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     env = SonarFollowEnv(env_cfg)
-    return [run_episode(agent, env, sc, sd) for sc, sd in suite(env_cfg, seeds)]
+    return [run_episode(agent, env, sc, sd) for sc, sd in suite(env_cfg, seeds, VALIDATION_SEED_BASE)]
 
 
 # -- the command -----------------------------------------------------------------------------------

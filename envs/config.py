@@ -148,6 +148,7 @@ class RewardConfig(_Strict):
     lost: float = Field(ge=0)
     effort: float = Field(ge=0)
     search: float = Field(ge=0)
+    search_speed_m_s: float = Pos
 
 
 class ObservationConfig(_Strict):

@@ -63,8 +63,8 @@ class SonarFollowEnv(gym.Env):
     * ``collision``: −1 on contact with the leader, a wall or an obstacle
     * ``lost``: −1 while no sonar ray reaches the leader
     * ``effort``: −mean |Δduty| against the previous action
-    * ``search``: + forward speed / 0.5 m/s (capped at 1) while the leader is not visible —
-      look for it ahead rather than wait
+    * ``search``: + forward speed / ``search_speed_m_s`` (capped at 1) while the leader is not
+      visible — look for it ahead rather than wait
 
     ## Starting state
     Follower at rest at the origin. The leader's start comes from the scenario (by default its
@@ -120,6 +120,7 @@ class SonarFollowEnv(gym.Env):
         self.max_steps = self.cfg.max_episode_steps
         self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
         self._gap_scale = self.cfg.reward.gap_scale_m
+        self._search_v = self.cfg.reward.search_speed_m_s
         rw = self.cfg.reward
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
         self.world: World | None = None
@@ -193,7 +194,7 @@ class SonarFollowEnv(gym.Env):
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
             "effort": -w_eff * effort,
-            "search": 0.0 if vis else w_search * max(0.0, min(self.world.body_velocity()[0] / 0.5, 1.0)),
+            "search": 0.0 if vis else w_search * max(0.0, min(self.world.body_velocity()[0] / self._search_v, 1.0)),
         }
 
     def _truth(self) -> tuple[float, float, tuple, tuple]:

@@ -66,7 +66,8 @@ reward:                             # weights of the named terms in info["reward
   collision: 20.0                   # −1 on contact (episode terminates)
   lost: 0.5                         # −1 while the leader is outside every sonar ray
   effort: 0.05                      # −mean |Δduty|
-  search: 0.1                       # + forward speed / 0.5 m/s while nothing is visible
+  search: 0.1                       # + min(forward speed / search_speed_m_s, 1) while nothing is visible
+  search_speed_m_s: 0.5             # [design] forward speed at which the search term saturates
 
 observation:
   history: 3                        # latest reading pair and the 2 before it

@@ -1,5 +1,5 @@
 # PPO on SonarFollow-v0 (stable-baselines3). `sonarfollow train --config configs/train/ppo.yaml`
-seed: 0
+seed: 0                      # 0..399; every seed of the run derives from it
 total_timesteps: 1200000
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: null             # partial YAML over configs/env/default.yaml (null: the default)
@@ -27,6 +27,6 @@ behaviour_cloning:           # warm start the actor from the S-path controller
   critic_warmup_steps: 100000 # PPO steps with the cloned actor frozen while the critic learns
 eval:
   interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
-  seeds: 3                   # per scenario, on the held-out suite seeds
+  seeds: 3                   # per scenario, on validation seeds (apart from training and the suite)
   final_seeds: 5             # the full suite at the end
 checkpoint_interval_steps: 100000

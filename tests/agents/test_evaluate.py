@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, Episode, evaluate, run_suite, suite,
@@ -44,3 +45,28 @@ def test_evaluate_writes_json_markdown_and_plots(tmp_path):
     assert "| **overall** |" in (tmp_path / "out" / "metrics.md").read_text()
     for png in ("gap.png", "trajectories.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
+
+
+class _Parked:
+    name = "parked"
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return np.zeros(2)
+
+
+def test_a_leader_never_seen_counts_as_lost():
+    """Not acquiring the leader is no better than losing it: the metric must not reward it."""
+    from sonarfollow.agents.evaluate import run_episode
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    far = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 3.0}, "leader": {"start_gap_m": 6.0}}))
+    ep = run_episode(_Parked(), far, "cruise", EVAL_SEED_BASE)  # 6 m ahead, beyond the 4 m range
+    assert ep.in_range == 0 and ep.lost
+    assert summarise([ep])["lost_rate"] == 1.0
+    # the same parked follower with the leader in range from the start has not lost it
+    near = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 1.0}}))
+    ep = run_episode(_Parked(), near, "cruise", EVAL_SEED_BASE)
+    assert ep.in_range == ep.steps and not ep.lost
