@@ -176,12 +176,25 @@ class RandomizationConfig(_Strict):
 class EpisodeConfig(_Strict):
     duration_s: float = Pos
     scenarios: tuple[Literal[SCENARIOS], ...] = SCENARIOS  # type: ignore[valid-type]
+    scenario_weights: dict[Literal[SCENARIOS], float] = {}  # type: ignore[valid-type]
+    """Relative odds of drawing each scenario at reset (1 for one not named); the evaluation
+    suite runs every scenario alike whatever these are."""
 
     @model_validator(mode="after")
     def _nonempty(self) -> "EpisodeConfig":
         if not self.scenarios:
             raise ValueError("scenarios must name at least one scenario")
+        for name, w in self.scenario_weights.items():
+            if name not in self.scenarios:
+                raise ValueError(f"scenario_weights names {name!r}, which is not in scenarios")
+            if not (w >= 0 and math.isfinite(w)):
+                raise ValueError(f"scenario_weights.{name} must be a finite weight >= 0, got {w}")
+        if sum(self.weights()) <= 0:
+            raise ValueError("scenario_weights leave no scenario to draw")
         return self
+
+    def weights(self) -> list[float]:
+        return [self.scenario_weights.get(name, 1.0) for name in self.scenarios]
 
 
 class EnvConfig(_Strict):

@@ -63,8 +63,11 @@ class SonarFollowEnv(gym.Env):
     * ``collision``: −1 on contact with the leader, a wall or an obstacle
     * ``lost``: −1 while no sonar ray reaches the leader
     * ``effort``: −mean |Δduty| against the previous action
-    * ``search``: + forward speed / ``search_speed_m_s`` (capped at 1) while the leader is not
-      visible — look for it ahead rather than wait
+    * ``search``: + max(0, 1 − |v_x / ``search_speed_m_s`` − 1|) while the leader is not
+      visible: 1 at the search speed, 0 standing still or at twice that speed — look for it
+      ahead rather than wait, and not so fast as to overtake a leader about to cross ahead.
+      (Within the discount horizon, ~3 s, nothing else tells a policy how to search: the
+      leader it would find is further away than that.)
 
     ## Starting state
     Follower at rest at the origin. The leader's start comes from the scenario (by default its
@@ -84,7 +87,8 @@ class SonarFollowEnv(gym.Env):
     ``config``: an :class:`EnvConfig`, a path to a partial YAML, or None for
     ``configs/env/default.yaml``; ``overrides``: a nested dict merged on top (validated: unknown
     keys, wrong types and impossible values raise ``ConfigError`` naming the key);
-    ``scenario``: fix the scenario (else drawn per reset from ``episode.scenarios``, or given as
+    ``scenario``: fix the scenario (else drawn per reset from ``episode.scenarios`` with the odds
+of ``episode.scenario_weights``, or given as
     ``reset(options={"scenario": ...})``); ``render_mode``: ``"rgb_array"`` (headless) or
     ``"human"`` (a matplotlib window).
 
@@ -132,8 +136,12 @@ class SonarFollowEnv(gym.Env):
         options = options or {}
         scenario = options.get("scenario", self.fixed_scenario)
         if scenario is None:
-            names = self.cfg.episode.scenarios
-            scenario = names[int(self.np_random.integers(len(names)))]
+            ep = self.cfg.episode
+            if ep.scenario_weights:
+                w = np.array(ep.weights())
+                scenario = ep.scenarios[int(self.np_random.choice(len(w), p=w / w.sum()))]
+            else:
+                scenario = ep.scenarios[int(self.np_random.integers(len(ep.scenarios)))]
         self.world = World(self.cfg, self.np_random, scenario)
         self.max_ticks = self.world.sonar.max_ticks
         self.steps = 0
@@ -194,7 +202,7 @@ class SonarFollowEnv(gym.Env):
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
             "effort": -w_eff * effort,
-            "search": 0.0 if vis else w_search * max(0.0, min(self.world.body_velocity()[0] / self._search_v, 1.0)),
+            "search": 0.0 if vis else w_search * max(0.0, 1.0 - abs(self.world.body_velocity()[0] / self._search_v - 1.0)),
         }
 
     def _truth(self) -> tuple[float, float, tuple, tuple]:

@@ -66,8 +66,8 @@ reward:                             # weights of the named terms in info["reward
   collision: 20.0                   # −1 on contact (episode terminates)
   lost: 0.5                         # −1 while the leader is outside every sonar ray
   effort: 0.05                      # −mean |Δduty|
-  search: 0.1                       # + min(forward speed / search_speed_m_s, 1) while nothing is visible
-  search_speed_m_s: 0.5             # [design] forward speed at which the search term saturates
+  search: 0.1                       # + max(0, 1 − |v / search_speed_m_s − 1|) while nothing is visible
+  search_speed_m_s: 0.25            # [design] the search speed rewarded (the S-path controller's)
 
 observation:
   history: 3                        # latest reading pair and the 2 before it
@@ -87,3 +87,4 @@ randomization:                      # domain randomisation, seeded, off by defau
 episode:
   duration_s: 30.0
   scenarios: [cruise, s_curve, stop_and_go, sharp_turn, speed_ramp, absent_then_appearing, leaving_cones]
+  scenario_weights: {}              # relative odds of a scenario at reset (1 if not named)

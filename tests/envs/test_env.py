@@ -140,6 +140,8 @@ def test_unknown_scenario_is_refused():
     ({"timing": {"physics_dt_s": 0.007}}, "timing"),
     ({"episode": {"scenarios": ["cruise", "tango"]}}, "episode.scenarios"),
     ({"robot": {"mu_lateral": 0.01}}, "robot"),
+    ({"episode": {"scenario_weights": {"tango": 1.0}}}, "episode.scenario_weights"),
+    ({"episode": {"scenario_weights": {"cruise": -1.0}}}, "scenario_weights.cruise"),
 ])
 def test_bad_config_fails_at_load_naming_the_key(overrides, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
@@ -156,3 +158,16 @@ def test_bad_config_file(tmp_path):
         load_env_config(p)
     with pytest.raises(ConfigError, match="not found"):
         load_env_config(tmp_path / "missing.yaml")
+
+
+def test_scenario_weights_shift_the_draw_and_default_to_uniform():
+    def counts(overrides):
+        env = SonarFollowEnv(overrides=overrides)
+        names = [env.reset(seed=s)[1]["scenario"] for s in range(700)]
+        return {n: names.count(n) for n in set(names)}
+
+    uniform = counts(None)
+    weighted = counts({"episode": {"scenario_weights": {"absent_then_appearing": 3.0, "cruise": 0.0}}})
+    assert len(uniform) == 7 and min(uniform.values()) > 70
+    assert "cruise" not in weighted and weighted["absent_then_appearing"] > 2 * max(
+        v for k, v in weighted.items() if k != "absent_then_appearing")
