@@ -149,6 +149,7 @@ class RewardConfig(_Strict):
     effort: float = Field(ge=0)
     search: float = Field(ge=0)
     search_speed_m_s: float = Pos
+    search_max_yaw_rate_rad_s: float = Pos
 
 
 class ObservationConfig(_Strict):

@@ -63,9 +63,10 @@ class SonarFollowEnv(gym.Env):
     * ``collision``: −1 on contact with the leader, a wall or an obstacle
     * ``lost``: −1 while no sonar ray reaches the leader
     * ``effort``: −mean |Δduty| against the previous action
-    * ``search``: + max(0, 1 − |v_x / ``search_speed_m_s`` − 1|) while the leader is not
-      visible: 1 at the search speed, 0 standing still or at twice that speed — look for it
-      ahead rather than wait, and not so fast as to overtake a leader about to cross ahead.
+    * ``search``: + max(0, 1 − |v_x / ``search_speed_m_s`` − 1|) · max(0, 1 − |ω| /
+      ``search_max_yaw_rate_rad_s``) while the leader is not visible: 1 straight ahead at the
+      search speed, 0 standing still, at twice that speed or turning — look for it ahead rather
+      than wait, circle or overtake a leader about to cross ahead.
       (Within the discount horizon, ~3 s, nothing else tells a policy how to search: the
       leader it would find is further away than that.)
 
@@ -125,6 +126,7 @@ of ``episode.scenario_weights``, or given as
         self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
         self._gap_scale = self.cfg.reward.gap_scale_m
         self._search_v = self.cfg.reward.search_speed_m_s
+        self._search_w = self.cfg.reward.search_max_yaw_rate_rad_s
         rw = self.cfg.reward
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
         self.world: World | None = None
@@ -202,7 +204,7 @@ of ``episode.scenario_weights``, or given as
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
             "effort": -w_eff * effort,
-            "search": 0.0 if vis else w_search * max(0.0, 1.0 - abs(self.world.body_velocity()[0] / self._search_v - 1.0)),
+            "search": 0.0 if vis else w_search * self._search_score(),
         }
 
     def _truth(self) -> tuple[float, float, tuple, tuple]:
@@ -210,6 +212,13 @@ of ``episode.scenario_weights``, or given as
         w = self.world
         fpose, lpose = w.follower_pose(), w.leader_pose()
         return (*w.gap_and_bearing(fpose, lpose), fpose, lpose)
+
+    def _search_score(self) -> float:
+        """1 driving straight ahead at the search speed; 0 standing, at twice that speed, or
+        turning at ``search_max_yaw_rate_rad_s``."""
+        vx, _, w = self.world.body_velocity()
+        speed = max(0.0, 1.0 - abs(vx / self._search_v - 1.0))
+        return speed * max(0.0, 1.0 - abs(w) / self._search_w)
 
     def _info(self, res, rewards, truth) -> dict[str, Any]:
         w = self.world

@@ -66,8 +66,9 @@ reward:                             # weights of the named terms in info["reward
   collision: 20.0                   # −1 on contact (episode terminates)
   lost: 0.5                         # −1 while the leader is outside every sonar ray
   effort: 0.05                      # −mean |Δduty|
-  search: 0.1                       # + max(0, 1 − |v / search_speed_m_s − 1|) while nothing is visible
+  search: 0.3                       # + speed and straightness score (see the env docstring) while nothing is visible
   search_speed_m_s: 0.25            # [design] the search speed rewarded (the S-path controller's)
+  search_max_yaw_rate_rad_s: 0.5    # [design] yaw rate [rad/s] at which the search term is 0 (search straight ahead)
 
 observation:
   history: 3                        # latest reading pair and the 2 before it
