@@ -3,8 +3,7 @@
 Thin by design: the algorithm is SB3's; this module is configuration, env construction, the
 behaviour-cloning warm start from the S-path controller, callbacks (progress, periodic
 evaluation on the suite's scenarios with validation seeds and best-model keeping, atomic
-checkpoints) and the
-run folder ``runs/{env}__{config}__{seed}__{time}/``::
+checkpoints) and the run folder ``runs/{env}__{config}__{seed}__{time}/``::
 
     config.yaml        the training config as run (plus the env config it resolved to)
     meta.json          commit, seed, timings, steps done, best score
@@ -345,9 +344,10 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         if not (run_dir / "best_model.zip").exists():
             _atomic_save(model, run_dir / "best_model.zip")
     except KeyboardInterrupt:
-        ck = run_dir / "checkpoints" / "latest.zip"
-        print(f"\ninterrupted; {'continue with: sonarfollow train --resume ' + str(run_dir) if ck.is_file() else 'no checkpoint was written yet'}",
-              file=sys.stderr)
+        if (run_dir / "checkpoints" / "latest.zip").is_file():
+            print(f"\ninterrupted; continue with: sonarfollow train --resume {run_dir}", file=sys.stderr)
+        else:
+            print("\ninterrupted before the first checkpoint: nothing to resume", file=sys.stderr)
         raise
     finally:
         if cb is not None and hasattr(cb, "bar"):

@@ -88,9 +88,9 @@ class SonarFollowEnv(gym.Env):
     ``config``: an :class:`EnvConfig`, a path to a partial YAML, or None for
     ``configs/env/default.yaml``; ``overrides``: a nested dict merged on top (validated: unknown
     keys, wrong types and impossible values raise ``ConfigError`` naming the key);
-    ``scenario``: fix the scenario (else drawn per reset from ``episode.scenarios`` with the odds
-of ``episode.scenario_weights``, or given as
-    ``reset(options={"scenario": ...})``); ``render_mode``: ``"rgb_array"`` (headless) or
+    ``scenario``: fix the scenario (else drawn per reset from ``episode.scenarios`` with the
+    odds of ``episode.scenario_weights``, or given as ``reset(options={"scenario": ...})``);
+    ``render_mode``: ``"rgb_array"`` (headless) or
     ``"human"`` (a matplotlib window).
 
     ## Version history

@@ -230,7 +230,7 @@ class World:
         heading [rad]. ``follower`` and ``leader`` are the poses if the caller has read them.
 
         The hull is the leader's box, so the distance is plain geometry in the leader's frame
-        (the same as pymunk's ``point_query`` to rounding, at a third of its cost).
+        (the same as pymunk's ``point_query`` to rounding, without its call overhead).
         """
         fx, fy, fth = follower or self.follower_pose()
         lx, ly, lth = leader or self.leader_pose()
