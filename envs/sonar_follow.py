@@ -124,10 +124,9 @@ class SonarFollowEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.max_steps = self.cfg.max_episode_steps
         self._half_cone = math.radians(self.cfg.sonar.cone_deg) / 2
-        self._gap_scale = self.cfg.reward.gap_scale_m
-        self._search_v = self.cfg.reward.search_speed_m_s
-        self._search_w = self.cfg.reward.search_max_yaw_rate_rad_s
         rw = self.cfg.reward
+        self._gap_scale = rw.gap_scale_m
+        self._search_v, self._search_w = rw.search_speed_m_s, rw.search_max_yaw_rate_rad_s
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
         self.world: World | None = None
         self._renderer = None
@@ -139,7 +138,7 @@ class SonarFollowEnv(gym.Env):
         scenario = options.get("scenario", self.fixed_scenario)
         if scenario is None:
             ep = self.cfg.episode
-            if ep.scenario_weights:
+            if ep.scenario_weights:  # without weights, the uniform draw of every earlier run
                 w = np.array(ep.weights())
                 scenario = ep.scenarios[int(self.np_random.choice(len(w), p=w / w.sum()))]
             else:

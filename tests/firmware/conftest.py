@@ -1,3 +1,4 @@
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -15,6 +16,12 @@ def make_firmware(build_dir: Path, *args: str) -> Path:
     if res.returncode != 0:
         raise AssertionError(f"firmware build failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
     return build_dir / "sonarfollow.elf"
+
+
+def spath_params() -> dict[str, int]:
+    """The integer S-path controller's ``#define SF_SP_<NAME> <value>`` constants."""
+    text = (FIRMWARE_DIR / "sonarfollow" / "src" / "sf_spath_params.h").read_text()
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"#define SF_SP_(\w+) (?:INT32_C\()?(-?\d+)\)?", text)}
 
 
 @pytest.fixture(scope="session")

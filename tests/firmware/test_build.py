@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
-from tests.firmware.conftest import make_firmware
+from tests.firmware.conftest import make_firmware, spath_params
 
 SIZE = re.compile(r"flash (\d+) B of \d+ .*static SRAM (\d+) B")
 
@@ -54,8 +54,7 @@ def test_s_path_parameters_match_the_python_configs():
     from sonarfollow.agents.s_path import load_s_path_config
     from sonarfollow.envs.config import load_env_config
 
-    text = (FIRMWARE_DIR / "sonarfollow" / "src" / "sf_spath_params.h").read_text()
-    p = {m.group(1): int(m.group(2)) for m in re.finditer(r"#define SF_SP_(\w+) (?:INT32_C\()?(-?\d+)\)?", text)}
+    p = spath_params()
     sp, env = load_s_path_config(), load_env_config()
     assert p["BASELINE_MM"] == round(env.sonar.baseline_m * 1000)
     assert p["SAFETY_MM"] == round(sp.safety_distance_m * 1000)

@@ -2,21 +2,19 @@
 controller it ports: same geometry, and the same commands along real episodes."""
 
 import math
-import re
 
 import numpy as np
 import pytest
 
 from sonarfollow.agents.evaluate import EVAL_SEED_BASE
-from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
 from sonarfollow.agents.s_path import SPathAgent, triangulate
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.export.ckernel import CSPath
+from tests.firmware.conftest import spath_params
 
-PARAMS = (FIRMWARE_DIR / "sonarfollow" / "src" / "sf_spath_params.h").read_text()
-SUB = int(re.search(r"#define SF_SP_SUB INT32_C\((\d+)\)", PARAMS).group(1))  # units per mm
-BASELINE_M = int(re.search(r"#define SF_SP_BASELINE_MM INT32_C\((\d+)\)", PARAMS).group(1)) / 1000
+SUB = spath_params()["SUB"]  # units per mm
+BASELINE_M = spath_params()["BASELINE_MM"] / 1000
 
 
 @pytest.fixture(scope="module")
