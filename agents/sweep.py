@@ -6,7 +6,7 @@ over any key of the training config (``ppo.learning_rate``) or of the env config
 trial is an ordinary ``sonarfollow train`` run (its run folder named after the trial) with
 the trial's values; its objective is a metric of its best model on the validation episodes
 (the scenarios of the suite on validation seeds) with the penalties of model selection
-(``train.score``), so ``rms_gap_m`` makes the objective exactly that score.
+(``train.penalties``); the default metric ``score`` makes the objective exactly that score.
 
 The study lives in an Optuna storage: ``sqlite:///runs/sweeps.db`` by default, or any RDB URL
 (``postgresql://...``) with ``--storage``, so that workers on several machines running the
@@ -41,12 +41,12 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-from sonarfollow.agents.train import DEFAULT_TRAIN_CONFIG, TRAIN_SCHEMA_VERSION, TrainConfig, score
+from sonarfollow.agents.train import DEFAULT_TRAIN_CONFIG, TRAIN_SCHEMA_VERSION, TrainConfig, penalties, score
 from sonarfollow.envs import ENV_ID
 from sonarfollow.config import ConfigError, StrictModel, config_path, deep_merge, read_yaml, strip_version, validate
 from sonarfollow.envs.config import ENV_SCHEMA_VERSION, EnvConfig
 
-METRIC_SIGN = {"rms_gap_m": -1.0, "in_band": 1.0, "dduty": -1.0, "energy_j": -1.0}
+METRIC_SIGN = {"score": 1.0, "rms_gap_m": -1.0, "in_band": 1.0, "dduty": -1.0, "energy_j": -1.0}
 """Objective metrics of the validation episodes and their sense (the objective is maximised)."""
 RESERVED = {"total_timesteps": "budget_steps", "env_config": "env_config"}
 """Training keys the sweep file sets itself (and the sweep file's key that does)."""
@@ -110,8 +110,9 @@ class Param(StrictModel):
 
 
 class ObjectiveConfig(StrictModel):
-    metric: Literal[tuple(METRIC_SIGN)] = "rms_gap_m"  # type: ignore[valid-type]
-    """The metric of the validation episodes; collisions and target loss cost as in ``train.score``."""
+    metric: Literal[tuple(METRIC_SIGN)] = "score"  # type: ignore[valid-type]
+    """The metric of the validation episodes: ``score`` (``train.score``, model selection's own) or
+    one metric, with collisions and target loss costing as in ``train.penalties``."""
     seeds: int | None = Field(default=None, ge=1, le=1000)
     """Validation seeds per scenario (null: the training config's ``eval.seeds``, the episodes
     the best model was picked on)."""
@@ -308,26 +309,22 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 # -- the objective ---------------------------------------------------------------------------------
-def objective_value(summary: dict, reference: dict, metric: str) -> float:
+def objective_value(summary: dict, metric: str) -> float:
     """The metric (signed so that higher is better) with model selection's collision and loss
-    penalties: ``train.score`` itself for ``rms_gap_m``."""
-    if metric == "rms_gap_m":
-        return score(summary, reference)
-    penalties = score({**summary, "rms_gap_m": 0.0}, reference)
-    return METRIC_SIGN[metric] * summary[metric] + penalties
+    penalties: ``train.score`` itself for ``score``."""
+    if metric == "score":
+        return score(summary)
+    return METRIC_SIGN[metric] * summary[metric] + penalties(summary)
 
 
 def validation_objective(model: str | Path, env_cfg: EnvConfig, seeds: int, metric: str) -> tuple[float, dict]:
-    """A model's objective on the validation episodes, with the S-path controller on the same
-    episodes as the reference of the penalties."""
+    """A model's objective on the validation episodes."""
     from sonarfollow.agents.evaluate import summarise
     from sonarfollow.agents.ppo import PolicyAgent
-    from sonarfollow.agents.s_path import SPathAgent
     from sonarfollow.agents.train import run_suite_with
 
     s = summarise(run_suite_with(PolicyAgent.load(model), env_cfg, seeds), bootstrap=0)
-    ref = summarise(run_suite_with(SPathAgent.from_config(env_cfg), env_cfg, seeds), bootstrap=0)
-    return objective_value(s, ref, metric), s
+    return objective_value(s, metric), s
 
 
 def _write_yaml(data: dict, path: Path) -> None:
@@ -407,7 +404,7 @@ def _run_trial(trial, sweep: Sweep, folder: Path) -> float:
     trial.set_user_attr("run_dir", str(run_dir))
     value, s = validation_objective(run_dir / "best_model.zip", env_cfg, sweep.seeds(cfg), sweep.cfg.objective.metric)
     meta = json.loads((run_dir / "meta.json").read_text())
-    trial.set_user_attr("metrics", {k: s[k] for k in METRIC_SIGN} | {
+    trial.set_user_attr("metrics", {k: s[k] for k in METRIC_SIGN if k in s} | {
         "collision_rate": s["collision_rate"], "lost_rate": s["lost_rate"]})
     trial.set_user_attr("best_step", meta.get("best_step"))
     trial.set_user_attr("train_seconds", meta.get("train_seconds"))

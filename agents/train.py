@@ -205,19 +205,28 @@ def _atomic_json(data: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
-SCORE_FORMULA = "−RMS − 2·(collision rate above S-path) − 0.5·(lost rate above S-path) − 0.1·collisions − 0.05·lost"
+SCORE_FORMULA = "in band − lost − 2·collisions − RMS [m]"
 """What :func:`score` computes, for plots and reports."""
 
 
-def score(summary: dict, reference: dict | None = None) -> float:
-    """One number to pick the best model by: the goal is a lower RMS gap error than the
-    reference (the S-path controller on the same episodes) with no more collisions and no more
-    target loss, so whatever exceeds the reference's collision and loss rates costs heavily."""
+def penalties(summary: dict) -> float:
+    """What model selection charges for failures: each lost episode as much as a whole episode
+    out of the band, each collision twice that (rates, fractions of the episodes)."""
+    return -summary["lost_rate"] - 2.0 * summary["collision_rate"]
+
+
+def score(summary: dict) -> float:
+    """One number to pick the best model by (higher is better): time within the band, minus
+    the failure :func:`penalties`, minus the RMS gap error in metres.
+
+    The RMS gap error alone picks the wrong models: it is pooled over the steps where the
+    leader is in the beam, so a follower that keeps a receding leader in its beam at 1.5 m
+    (``leaving_cones``) pays for it, and one that loses it does not. On the three-seed run of
+    the README the old score (−RMS with penalties relative to the S-path controller) kept
+    checkpoints that lose the leader in 33–41 % of the suite's episodes where the final ones of
+    the same runs lose it in 4–31 %. The rates are bounded and count every episode alike."""
     rms = summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
-    ref_c = reference["collision_rate"] if reference else 0.0
-    ref_l = reference["lost_rate"] if reference else 0.0
-    return (-rms - 2.0 * max(0.0, summary["collision_rate"] - ref_c) - 0.5 * max(0.0, summary["lost_rate"] - ref_l)
-            - 0.1 * summary["collision_rate"] - 0.05 * summary["lost_rate"])
+    return summary["in_band"] - rms + penalties(summary)
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------
@@ -306,15 +315,10 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             return True
 
         def _evaluate(self) -> None:
-            if "reference" not in state:  # the S-path controller on the same episodes
-                from sonarfollow.agents.s_path import SPathAgent
-
-                state["reference"] = summarise(run_suite_with(SPathAgent.from_config(env_cfg), env_cfg, cfg.eval.seeds),
-                                               bootstrap=0)
             agent = PolicyAgent(actor_from_sb3_policy(self.model.policy))
             eps = run_suite_with(agent, env_cfg, cfg.eval.seeds)
             s = summarise(eps, bootstrap=0)
-            sc = score(s, state["reference"])
+            sc = score(s)
             self.logger.record("eval/score", sc)
             self.logger.record("eval/rms_gap_m", s["rms_gap_m"])
             self.logger.record("eval/collision_rate", s["collision_rate"])

@@ -30,7 +30,7 @@ GRID = {
 def _score(s: dict) -> float:
     from sonarfollow.agents.train import score
 
-    return score(s, None)
+    return score(s)
 
 
 def _evaluate(job: tuple[dict, str, int]) -> tuple[dict, dict]:

@@ -1,7 +1,7 @@
 # `sonarfollow run`: the whole job. Paths are relative to the repository.
 train_config: configs/train/ppo.yaml
 env_config: null          # partial YAML over configs/env/default.yaml
-seeds: 20                 # held-out seeds per scenario for every evaluation stage (140 episodes)
+seeds: 20                 # held-out seeds per scenario for every evaluation stage (180 episodes)
 train_seeds: [0]          # training seeds: each trained, the best on validation goes on (e.g. [0, 1, 2])
 from_shipped: false       # true: skip training, start from the shipped policy
 workers: null             # processes for the evaluations (null: one per core)

@@ -11,7 +11,7 @@ overrides:                   # training keys fixed for every trial
   eval: {interval_steps: 50000}
   checkpoint_interval_steps: 50000
 objective:
-  metric: rms_gap_m          # rms_gap_m (= train's model-selection score) | in_band | dduty | energy_j
+X
   seeds: null                # validation seeds per scenario (null: the training config's eval.seeds)
 sampler: {kind: tpe, startup_trials: 6}
 pruner: {kind: median, startup_trials: 4, warmup_steps: 100000}

@@ -30,6 +30,6 @@ behaviour_cloning:           # warm start the actor from the S-path controller
   critic_warmup_steps: 100000 # PPO steps with the cloned actor frozen while the critic learns
 eval:
   interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
-  seeds: 3                   # per scenario, on validation seeds (apart from training and the suite)
-  final_seeds: 20            # the full suite at the end (140 episodes)
+  seeds: 6                   # per scenario, on validation seeds (apart from training and the suite): 54 episodes
+  final_seeds: 20            # the full suite at the end (180 episodes)
 checkpoint_interval_steps: 100000

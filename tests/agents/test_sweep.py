@@ -82,15 +82,15 @@ def test_cli_names_the_bad_key(tmp_path, capsys):
 def test_objective_carries_model_selections_penalties():
     from sonarfollow.agents.train import score
 
-    ref = {"rms_gap_m": 0.13, "in_band": 0.08, "collision_rate": 0.0, "lost_rate": 0.4, "dduty": 0.05, "energy_j": 40.0}
-    clean = {**ref, "rms_gap_m": 0.05, "in_band": 0.6}
+    clean = {"rms_gap_m": 0.05, "in_band": 0.6, "collision_rate": 0.0, "lost_rate": 0.4, "dduty": 0.05, "energy_j": 40.0}
     crash = {**clean, "collision_rate": 0.2, "lost_rate": 0.5}
-    assert sw.objective_value(crash, ref, "rms_gap_m") == score(crash, ref)
-    assert sw.objective_value(clean, ref, "in_band") == pytest.approx(0.6 - 0.05 * 0.4)
-    # a crash costs the same under every metric: model selection's 2.0 per excess collision rate, ...
-    for metric in sw.METRIC_SIGN:
-        cost = sw.objective_value(clean, ref, metric) - sw.objective_value(crash, ref, metric)
-        assert cost == pytest.approx(2.0 * 0.2 + 0.5 * 0.1 + 0.1 * 0.2 + 0.05 * 0.1), metric
+    assert sw.objective_value(crash, "score") == score(crash) == pytest.approx(0.6 - 0.05 - 0.5 - 2 * 0.2)
+    assert sw.objective_value(clean, "in_band") == pytest.approx(0.6 - 0.4)
+    assert sw.objective_value(clean, "rms_gap_m") == pytest.approx(-0.05 - 0.4)
+    # a crash costs the same under every metric: 2 per collision rate, 1 per lost rate
+    for metric in ("rms_gap_m", "in_band", "dduty", "energy_j"):
+        cost = sw.objective_value(clean, metric) - sw.objective_value(crash, metric)
+        assert cost == pytest.approx(2.0 * 0.2 + 0.1), metric
 
 
 def _run_folders(folder: Path) -> list[str]:
@@ -141,7 +141,7 @@ def test_sqlite_default_results_resume_and_the_best_config_reproduces(tmp_path, 
     env_cfg = load_env_config(data["env_config"])
     assert env_cfg.reward.search == best.params["env.reward.search"] and env_cfg.episode.duration_s == 3.0
     run = train(out, runs_dir=tmp_path / "again", final_eval=False)  # retrain from the YAML, same seed
-    value, _ = sw.validation_objective(run / "best_model.zip", env_cfg, 1, "rms_gap_m")
+    value, _ = sw.validation_objective(run / "best_model.zip", env_cfg, 1, "score")
     assert value == best.value
 
 
