@@ -481,7 +481,11 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
 
 
 def report(run_dir: Path, env_cfg: EnvConfig, seeds: int, workers: int | None = None) -> dict:
-    """Full suite: the run's best policy next to the S-path controller, in evaluate's format."""
+    """Full suite: the run's best policy next to the S-path controller, in evaluate's format,
+    in the nominal world (the training env's randomisation off, as ``sonarfollow evaluate``)."""
+    from sonarfollow.envs.robustness import nominal_config
+
+    env_cfg = nominal_config(env_cfg)
     best = str(run_dir / "best_model.zip")
     policy_eps = run_suite(best, env_cfg, seeds, workers, desc="evaluate policy")
     base_eps = run_suite("s-path", env_cfg, seeds, workers, desc="evaluate s-path")

@@ -23,3 +23,9 @@ def robust_config(cfg: EnvConfig, path: str | Path = RANDOMIZED_ENV_CONFIG) -> E
     merged["ranges"].update(section.get("ranges", {}))
     merged["enabled"] = True
     return cfg.model_copy(update={"randomization": validate(RandomizationConfig, merged, str(path))})
+
+
+def nominal_config(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` with randomisation off: the nominal world of the suite, with ``cfg``'s
+    observation, rewards and everything else."""
+    return cfg.model_copy(update={"randomization": cfg.randomization.model_copy(update={"enabled": False})})

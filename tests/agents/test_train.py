@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import yaml
 import pytest
 
 from sonarfollow.agents import train as tr
@@ -110,3 +111,23 @@ def test_resume_of_a_run_written_before_schema_versions(tmp_path, short_env):
     (run / "config.yaml").write_text(yaml.safe_dump(saved))
     tr.train(resume=run, final_eval=False)
     assert json.loads((run / "meta.json").read_text())["steps"] >= 1024
+
+
+def test_the_runs_report_evaluates_the_nominal_suite_even_after_randomised_training(tmp_path, short_env, monkeypatch):
+    """The suite is the nominal world: a run trained with randomisation on reports on the same
+    episodes as ``sonarfollow evaluate`` (its observation and rewards, randomisation off)."""
+    rand = tmp_path / "rand.yaml"
+    rand.write_text("episode:\n  duration_s: 2.0\nrandomization:\n  enabled: true\n")
+    run = tr.train(overrides={**TINY, "env_config": str(rand)}, runs_dir=tmp_path / "runs", final_eval=False)
+    seen = []
+    real = tr.run_suite
+
+    def spy(agent, env_cfg, *a, **k):
+        seen.append(env_cfg.randomization.enabled)
+        return real(agent, env_cfg, *a, **k)
+
+    monkeypatch.setattr(tr, "run_suite", spy)
+    cfg = tr.env_config_from_saved(yaml.safe_load((run / "config.yaml").read_text())["env"], "run")
+    assert cfg.randomization.enabled
+    tr.report(run, cfg, 1, workers=1)
+    assert seen == [False, False]  # the policy and the S-path controller, both nominal
