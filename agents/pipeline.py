@@ -110,7 +110,7 @@ class Pipeline:
         self.quick = quick
         self.from_shipped = self.cfg.from_shipped if from_shipped is None else from_shipped
         name = f"run__{path.stem}" + ("__quick" if quick else "") + ("__shipped" if self.from_shipped else "")
-        self.dir = Path(out or ROOT / "runs" / name)
+        self.dir = Path(out or ROOT / "runs" / name).resolve()  # absolute: the firmware build runs in firmware/
         self.dir.mkdir(parents=True, exist_ok=True)
         self.seeds = self.cfg.quick.seeds if quick else self.cfg.seeds
         overrides = {"episode": {"duration_s": self.cfg.quick.episode_duration_s}} if quick else None
@@ -240,7 +240,9 @@ class Pipeline:
                     args.append(f"POLICY={export_dir / 'sf_policy_data.h'}")
                 p = subprocess.run(args, capture_output=True, text=True)
                 if p.returncode != 0:
-                    raise StageError(f"firmware build ({ctrl}) failed:\n{p.stdout[-1500:]}{p.stderr[-1500:]}")
+                    out = (p.stdout[-1500:] + p.stderr[-1500:]).strip()
+                    why = next((l for l in reversed(out.splitlines()) if l and not l.startswith("make")), "no output")
+                    raise StageError(f"firmware build ({ctrl}) failed: {why}\n{out}")
                 line = [l for l in p.stdout.splitlines() if "static SRAM" in l][-1]
                 flash, sram = int(line.split("flash ")[1].split()[0]), int(line.split("SRAM ")[1].split()[0])
                 res[ctrl] = {"flash_bytes": flash, "sram_bytes": sram, "elf": str(build / "sonarfollow.elf")}

@@ -1,5 +1,7 @@
 """`sonarfollow run --quick`: every stage, the report, caching, and a failing stage's message."""
 
+import os
+
 import pytest
 
 from sonarfollow.agents.pipeline import Pipeline, StageError
@@ -7,9 +9,16 @@ from sonarfollow.agents.pipeline import Pipeline, StageError
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    pipe = Pipeline(quick=True, out=out)
-    report = pipe.run()
+    # a relative --out, as typed in a shell: the firmware build (make -C firmware) must still
+    # find the export
+    cwd = os.getcwd()
+    os.chdir(tmp_path_factory.mktemp("cwd"))
+    try:
+        pipe = Pipeline(quick=True, out="run")
+        report = pipe.run()
+    finally:
+        os.chdir(cwd)
+    assert pipe.dir.is_absolute()
     return pipe, report
 
 
