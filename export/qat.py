@@ -1,0 +1,349 @@
+"""Quantisation-aware fine-tuning (QAT) of the actor through the exact integer arithmetic.
+
+Post-training quantisation (:func:`~sonarfollow.export.quantize.quantize`) rounds a float actor
+that never saw its own rounding; small duty errors then compound in closed loop, more for some
+policies than for others. QAT fine-tunes the actor's float weights *through* the integer
+pipeline, so that what the firmware computes — not the float actor — tracks the trained
+policy:
+
+* :class:`FakeQuantActor` is a torch forward of the actor that performs, step for step, the
+  integer pipeline :func:`quantize` builds and :func:`forward_int` runs: the inputs' column
+  scales folded into the first layer, a power-of-two weight step per row (``2^−shift`` times the
+  row's output step), weights rounded and clipped to ±127, biases rounded with the
+  requantisation's half-step added, int32 accumulation, the rounding shift, the clip to
+  [0, 255] (hidden, uint8) or ±255 (output, PWM). Everything is float64 on integer values, which
+  is exact here (|acc| < 2^31 ≪ 2^53; a shift is a division by a power of two). Its output
+  therefore equals ``forward_int(quantize(fq.to_actor(), spec, …, act_max=fq.act_max))`` bit
+  for bit (``tests/export/test_qat.py``, 10,000 inputs). Gradients pass the roundings and the
+  shift's floor unchanged (straight-through estimator); the clips pass them only inside their
+  range. The shifts are discrete and recomputed from the weights on every forward, exactly as
+  :func:`quantize` chooses them. The clip points (one per hidden unit) are kept fixed: those of
+  the clip-point search (export/scale_search.py) on the float policy's rollouts.
+* The objective is distillation with DAgger (:func:`qat_finetune`): the float actor labels
+  every observation; round 0 fits the fake-quant actor to the float policy's own closed-loop
+  rollouts, each further round rolls out the current *int8* policy (closed loop, the integer
+  reference driving), adds what it visited, labelled by the float actor, and fits again.
+  Rollouts run in the env config the policy was trained with (its domain randomisation), on
+  seeds apart from training (< 900,000), calibration (900,000+), validation and the suite.
+  Every round's int8 policy is scored on the observations *it* visits on fresh seeds before
+  they are fitted (its on-policy duty error); the best round wins, round 0 being plain PTQ with
+  the same clip points, so QAT never returns a model worse than PTQ by that measure.
+
+Deterministic: seeded from one seed, float64, torch on one thread.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sonarfollow.contract import PWM_MAX, ObservationSpec
+from sonarfollow.export.actor import ActorMLP, ModelError, check_architecture
+from sonarfollow.export.quantize import ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize
+
+QAT_SEED_BASE = 920_000
+"""DAgger rollouts: round r, scenario i, episode k on ``QAT_SEED_BASE + 10,000·r + 100·i + k``
+(below the suite's 1,000,000, above training's and calibration's seeds)."""
+HELD_OUT_SEED_BASE = 980_000
+"""Held-out rollouts for the reported duty error (:func:`rollout_duty_error`)."""
+DEFAULT_QAT = False
+"""Whether the export and the int8 agent fine-tune (the README's comparison on three fresh
+policies decides; see ``/work/wt/notes/qat-readme.md``)."""
+
+
+@dataclass(frozen=True)
+class QATConfig:
+    """The fine-tuning's budget and optimiser (defaults: ≈ 30 s of CPU for a 12-16-16-2 actor)."""
+
+    rounds: int = 4
+    """DAgger rounds after the first fit (each: roll out the int8 policy, add, refit)."""
+    episodes_per_scenario: int = 1
+    """Int8-policy episodes per scenario and round."""
+    epochs: int = 20
+    """Passes over the aggregated data per round."""
+    batch_size: int = 256
+    learning_rate: float = 1e-5
+    seed: int = 0
+    max_rows: int = 200_000
+    """Observations kept at most (the oldest float-policy rows stay; later rounds subsample)."""
+
+    def __post_init__(self):
+        for name in ("rounds", "episodes_per_scenario", "epochs", "batch_size", "max_rows"):
+            v = getattr(self, name)
+            lo = 0 if name == "rounds" else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"QAT {name} must be an integer ≥ {lo}, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"QAT seed must be a non-negative integer, got {self.seed!r}")
+        lr = self.learning_rate
+        if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr <= 1:
+            raise ValueError(f"QAT learning_rate must be in (0, 1], got {lr!r}")
+
+
+def resolve_qat(qat) -> bool:
+    """The ``qat`` option as given (``None``: :data:`DEFAULT_QAT`), refusing anything but a bool
+    (or the words on/off, true/false of a command line)."""
+    if qat is None:
+        return DEFAULT_QAT
+    if isinstance(qat, bool):
+        return qat
+    if isinstance(qat, str) and qat.lower() in ("on", "true", "yes", "1", "off", "false", "no", "0"):
+        return qat.lower() in ("on", "true", "yes", "1")
+    raise ValueError(f"qat option {qat!r}: on or off (true/false)")
+
+
+# -- the fake-quant forward --------------------------------------------------------------------
+def _torch():
+    import torch
+
+    return torch
+
+
+def _ste_round(x):
+    torch = _torch()
+    return x + (torch.round(x) - x).detach()
+
+
+def _ste_floor(x):
+    torch = _torch()
+    return x + (torch.floor(x) - x).detach()
+
+
+def _shift_and_step(w: np.ndarray, s_out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the requantisation shift and the weight step, as :func:`quantize` picks them."""
+    row_max = np.maximum(np.abs(w).max(axis=1), 1e-30)
+    shift = np.clip(np.floor(np.log2(127.0 * s_out / row_max)), 0, MAX_SHIFT).astype(np.int64)
+    return shift, np.ldexp(s_out, -shift)
+
+
+class FakeQuantActor:
+    """The actor's integer pipeline in torch with straight-through gradients: trainable float32
+    weights (as an :class:`ActorMLP` stores them), fixed clip points ``act_max``."""
+
+    def __init__(self, actor: ActorMLP, spec: ObservationSpec, act_max: list[np.ndarray]):
+        torch = _torch()
+        check_architecture(actor)
+        if actor.sizes[0] != spec.n:
+            raise ModelError(f"the actor takes {actor.sizes[0]} inputs; the observation has {spec.n}")
+        if [len(m) for m in act_max] != actor.sizes[1:-1] or any(np.any(~(np.asarray(m) > 0)) for m in act_max):
+            raise ValueError("act_max: one positive clip point per hidden unit and layer")
+        self.spec = spec
+        self.source = actor.source
+        self.act_max = [np.asarray(m, dtype=np.float64) for m in act_max]
+        self.weights = [torch.nn.Parameter(torch.tensor(np.asarray(w, np.float32))) for w in actor.weights]
+        self.biases = [torch.nn.Parameter(torch.tensor(np.asarray(b, np.float32))) for b in actor.biases]
+
+    def parameters(self):
+        return [*self.weights, *self.biases]
+
+    def to_actor(self) -> ActorMLP:
+        return ActorMLP([w.detach().numpy().copy() for w in self.weights],
+                        [b.detach().numpy().copy() for b in self.biases], "relu", self.source)
+
+    def quantize(self, calib_obs: np.ndarray, n_golden: int = 8) -> QuantModel:
+        """The integer model this forward computes (``quantize`` with these clip points)."""
+        return quantize(self.to_actor(), self.spec, calib_obs, n_golden=n_golden, act_max=self.act_max)
+
+    def forward(self, x_int):
+        """Integer inputs (N, n_in; any numeric tensor or array) → PWM (N, 2), float64 tensor
+        holding exactly the integers :func:`forward_int` returns."""
+        torch = _torch()
+        a = torch.as_tensor(np.asarray(x_int, np.float64) if not torch.is_tensor(x_int) else x_int,
+                            dtype=torch.float64)
+        s_in = self.spec.int_scales().astype(np.float64)
+        n = len(self.weights)
+        for i, (w32, b32) in enumerate(zip(self.weights, self.biases)):
+            last = i == n - 1
+            s_out = np.full(w32.shape[0], 1.0 / PWM_MAX) if last else self.act_max[i] / ACT_MAX
+            w = w32.to(torch.float64) * torch.from_numpy(s_in)[None, :]
+            shift, sw = _shift_and_step(w.detach().numpy(), s_out)
+            sw_t = torch.from_numpy(sw)
+            wq = torch.clamp(_ste_round(w / sw_t[:, None]), -127, 127)
+            half = torch.from_numpy(np.where(shift > 0, np.ldexp(1.0, np.maximum(shift - 1, 0)), 0.0))
+            bq = _ste_round(b32.to(torch.float64) / sw_t) + half
+            acc = a @ wq.T + bq
+            lo, hi = (-PWM_MAX, PWM_MAX) if last else (0, ACT_MAX)
+            a = torch.clamp(_ste_floor(acc / torch.from_numpy(np.ldexp(1.0, shift))), lo, hi)
+            if not last:
+                s_in = s_out
+        return a
+
+    __call__ = forward
+
+
+# -- data: closed-loop rollouts ---------------------------------------------------------------
+def training_env_config(model_path: str | Path | None, fallback):
+    """The env config a model was trained with: the ``env`` of the ``config.yaml`` its training
+    run wrote beside it; ``fallback`` (with its own randomisation setting) when there is none."""
+    if model_path is None:
+        return fallback
+    run_cfg = Path(model_path).parent / "config.yaml"
+    if not run_cfg.is_file():
+        return fallback
+    from sonarfollow.config import read_yaml
+    from sonarfollow.envs.config import env_config_from_saved
+
+    data = read_yaml(run_cfg)
+    if not isinstance(data, dict) or not isinstance(data.get("env"), dict):
+        raise ModelError(f"{run_cfg}: a training run's config.yaml holds an 'env' mapping; this one does not")
+    return env_config_from_saved(data["env"], f"{run_cfg} (env)")
+
+
+def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1) -> np.ndarray:
+    """Observations of ``policy`` (obs → duty) driving every scenario of ``env_cfg`` in closed
+    loop, scenario i episode k on seed ``seed_base + 100·i + k``."""
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    env = SonarFollowEnv(env_cfg)
+    out = []
+    for i, sc in enumerate(env_cfg.episode.scenarios):
+        for k in range(episodes_per_scenario):
+            obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
+            done = False
+            while not done:
+                out.append(obs)
+                obs, _, term, trunc, _ = env.step(policy(obs))
+                done = term or trunc
+    return np.asarray(out, dtype=np.float32)
+
+
+def int8_policy(q: QuantModel):
+    """The integer reference as a closed-loop policy (obs → duty), as the int8 agent drives."""
+    return lambda obs: (forward_int(q, q.inputs.ints_from_obs(obs))[0] / PWM_MAX).astype(np.float32)
+
+
+def duty_error(actor: ActorMLP, q: QuantModel, obs: np.ndarray) -> dict[str, float]:
+    """|float − int8| duty over ``obs`` (duty units): mean, p99, max, and n."""
+    err = np.abs(actor.act(obs) - forward_int(q, q.inputs.ints_from_obs(obs)) / PWM_MAX)
+    return {"mean": float(err.mean()), "p99": float(np.percentile(err, 99)), "max": float(err.max()),
+            "n": int(err.size)}
+
+
+def rollout_duty_error(actor: ActorMLP, q: QuantModel, env_cfg, episodes_per_scenario: int = 2,
+                       seed_base: int = HELD_OUT_SEED_BASE) -> dict[str, float]:
+    """The duty error where it matters: on the observations the *int8* policy visits driving
+    every scenario (closed loop, seeds of :data:`HELD_OUT_SEED_BASE`), against the float actor."""
+    return duty_error(actor, q, rollout_observations(int8_policy(q), env_cfg, seed_base, episodes_per_scenario))
+
+
+# -- the fine-tuning ---------------------------------------------------------------------------
+@dataclass
+class QATResult:
+    actor: ActorMLP
+    """The fine-tuned float weights (quantised with ``act_max`` they give ``q``)."""
+    act_max: list[np.ndarray]
+    q: QuantModel
+    history: list[dict] = field(default_factory=list)
+    """Per round: on-policy duty error of that round's int8 policy (mean squared, mean), rows."""
+    best_round: int = 0
+    config: dict = field(default_factory=dict)
+
+
+def fit(fq: FakeQuantActor, obs: np.ndarray, target: np.ndarray, epochs: int, batch_size: int,
+        learning_rate: float, seed: int) -> tuple[float, float]:
+    """Fit the fake-quant actor's duty (PWM / 255) to ``target`` (N, 2) by mean squared error:
+    Adam on minibatches through the straight-through gradients, and after every epoch the
+    exact integer loss on all of ``obs``; the weights of the best epoch (or the starting ones)
+    are kept. The integer loss is piecewise constant and rugged (one LSB of a first-layer weight
+    that meets echo ticks of thousands moves an activation by several steps, which the second
+    layer's large weights amplify), so STE steps do not descend it monotonically: keeping the
+    best is what makes a fit never worse than where it started. Returns (loss before, after)."""
+    torch = _torch()
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.from_numpy(fq.spec.ints_from_obs(obs).astype(np.float64))
+    y = torch.from_numpy(np.asarray(target, np.float64))
+    opt = torch.optim.Adam(fq.parameters(), lr=learning_rate)
+
+    def full_loss() -> float:
+        with torch.no_grad():
+            return float(torch.mean((fq(x) / PWM_MAX - y) ** 2))
+
+    start = best = full_loss()
+    best_params = [p.detach().clone() for p in fq.parameters()]
+    for _ in range(epochs):
+        perm = torch.randperm(len(x), generator=gen)
+        for lo in range(0, len(x), batch_size):
+            idx = perm[lo:lo + batch_size]
+            loss = torch.mean((fq(x[idx]) / PWM_MAX - y[idx]) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        val = full_loss()
+        if val < best:
+            best, best_params = val, [p.detach().clone() for p in fq.parameters()]
+    with torch.no_grad():
+        for p, b in zip(fq.parameters(), best_params):
+            p.copy_(b)
+    return start, best
+
+
+def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QATConfig | None = None,
+                 calib_obs: np.ndarray | None = None, act_max: list[np.ndarray] | None = None,
+                 log=None) -> QATResult:
+    """Distil ``actor`` into its own int8 arithmetic with DAgger (the module's docstring).
+    ``calib_obs``: the float policy's rollouts (default: :func:`calibration_observations` in
+    ``train_env_cfg``); ``act_max``: the clip points (default: the clip-point search on them)."""
+    torch = _torch()
+    from sonarfollow.export.quantize import calibration_observations
+    from sonarfollow.export.scale_search import search_clip_points
+
+    cfg = cfg or QATConfig()
+    check_architecture(actor)
+    if ObservationSpec.from_env(train_env_cfg).signature() != spec.signature():
+        raise ModelError("the training env config's observation differs from the export's "
+                         f"({ObservationSpec.from_env(train_env_cfg).names} vs {spec.names})")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        if calib_obs is None:
+            calib_obs = calibration_observations(actor, train_env_cfg)
+        if act_max is None:
+            act_max = search_clip_points(actor, spec, calib_obs)
+        fq = FakeQuantActor(actor, spec, act_max)
+        rng = np.random.default_rng(cfg.seed)
+        obs = np.asarray(calib_obs, np.float32)
+        best_q = fq.quantize(calib_obs)
+        best = (np.inf, 0, fq.to_actor(), best_q)
+        history = []
+        for r in range(cfg.rounds + 1):
+            q = fq.quantize(calib_obs) if r else best_q
+            # the int8 policy of this round drives on fresh seeds: its on-policy error, then data
+            visited = rollout_observations(int8_policy(q), train_env_cfg, QAT_SEED_BASE + 10_000 * r,
+                                           cfg.episodes_per_scenario)
+            e = visited_err = duty_error(actor, q, visited)
+            mse = float(np.mean((actor.act(visited) - forward_int(q, spec.ints_from_obs(visited)) / PWM_MAX) ** 2))
+            history.append({"round": r, "on_policy_mse": mse, "on_policy_mean": e["mean"],
+                            "on_policy_p99": visited_err["p99"], "rows": int(len(obs))})
+            if log:
+                log(f"QAT round {r}: on-policy duty error mean {e['mean']:.4f} p99 {e['p99']:.4f} "
+                    f"(mse {mse:.2e}), {len(obs)} rows")
+            if mse < best[0]:
+                best = (mse, r, fq.to_actor(), q)
+            if r == cfg.rounds:
+                break
+            obs = np.concatenate([obs, visited])
+            if len(obs) > cfg.max_rows:
+                keep = np.sort(rng.choice(len(obs) - len(calib_obs), cfg.max_rows - len(calib_obs), replace=False))
+                obs = np.concatenate([obs[:len(calib_obs)], obs[len(calib_obs):][keep]])
+            before, after = fit(fq, obs, actor.act(obs), cfg.epochs, cfg.batch_size, cfg.learning_rate,
+                                cfg.seed * 1000 + r)
+            history[-1].update(fit_mse_before=before, fit_mse_after=after)
+            if log:
+                log(f"QAT round {r}: fitted on {len(obs)} rows, mean squared duty error {before:.2e} -> {after:.2e}")
+    finally:
+        torch.set_num_threads(threads)
+    _, r_best, tuned, q_best = best
+    q_best = quantize(tuned, spec, calib_obs, act_max=act_max)  # with golden vectors from the calibration set
+    return QATResult(tuned, [np.asarray(m) for m in act_max], q_best, history, r_best, asdict(cfg))
+
+
+def quantize_with_qat(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QATConfig | None = None,
+                      log=None) -> tuple[QuantModel, QATResult]:
+    """The export's QAT path: calibration rollouts and the clip-point search in the training
+    env config, then :func:`qat_finetune`. The returned model's digest is the *source* actor's
+    (what was trained), its weights the fine-tuned ones."""
+    res = qat_finetune(actor, spec, train_env_cfg, cfg, log=log)
+    res.q.source_digest = actor.digest()
+    return res.q, res
