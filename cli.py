@@ -47,7 +47,7 @@ def _train(args) -> int:
 def _export(args) -> int:
     from sonarfollow.export.export import main
 
-    return main(args.model, args.out, args.format, args.env_config)
+    return main(args.model, args.out, args.format, args.env_config, args.qat)
 
 
 def _run(args) -> int:
@@ -153,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--out", required=True, help="output folder (e.g. firmware/src/generated)")
     x.add_argument("--format", choices=("c", "onnx"), default="c")
     x.add_argument("--env-config", default=None)
+    x.add_argument("--qat", choices=("on", "off"), default=None,
+                   help="quantisation-aware fine-tuning through the integer arithmetic (default: "
+                        "sonarfollow.export.qat.DEFAULT_QAT)")
     x.set_defaults(func=_export)
 
     r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")

@@ -21,7 +21,8 @@ class Agent(Protocol):
 
 
 def make_agent(spec: str, env_cfg, **kw) -> Agent:
-    """Build an agent from its command-line spec: ``s-path[:CONFIG]``, ``oracle``, ``firmware[:ELF]``, ``int8[:MODEL]``,
+    """Build an agent from its command-line spec: ``s-path[:CONFIG]``, ``oracle``, ``firmware[:ELF]``, ``int8[:MODEL]``
+    (``int8-qat``/``int8-ptq``: quantisation-aware fine-tuning on/off),
     ``ppo``/``default`` (the shipped policy) or a trained model (a run folder or a ``.zip``)."""
     if spec == "s-path" or spec.startswith("s-path:"):
         from sonarfollow.agents.s_path import SPathAgent
@@ -44,7 +45,13 @@ def make_agent(spec: str, env_cfg, **kw) -> Agent:
     if spec.startswith("int8"):
         from sonarfollow.agents.int8 import Int8Agent
 
-        return Int8Agent.from_model(spec[5:] or None, env_cfg, **kw)  # "int8" or "int8:MODEL"
+        # "int8[:MODEL]" quantises as the export does; "int8-qat[:MODEL]" / "int8-ptq[:MODEL]" force
+        # quantisation-aware fine-tuning on or off
+        kind, _, model = spec.partition(":")
+        modes = {"int8": kw.pop("qat", None), "int8-qat": True, "int8-ptq": False}
+        if kind not in modes:
+            raise ValueError(f"agent {spec!r}: int8[:MODEL], int8-qat[:MODEL] or int8-ptq[:MODEL]")
+        return Int8Agent.from_model(model or None, env_cfg, qat=modes[kind], **kw)
     from sonarfollow.agents.ppo import PolicyAgent
 
     return PolicyAgent.load(spec, **kw)

@@ -255,15 +255,16 @@ def run_suite(agent_spec: str, env_cfg: EnvConfig, seeds: int = DEFAULT_SEEDS, w
     agent_kw = agent_kw or {}
     workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else workers
     parallel = workers > 1 and len(jobs) >= 8
-    # Bad input fails here, in the parent, before any worker starts: building the agent is cheap
-    # (a model load), except int8's, which calibrates on rollouts: that one is left to the workers,
-    # whose errors come back as the same exception.
-    if not parallel or not agent_spec.startswith("int8"):
-        try:
-            _init_worker(agent_spec, env_cfg, agent_kw)
-        except BaseException:
-            _WORKER.clear()
-            raise
+    # Bad input fails here, in the parent, before any worker starts. int8's agent quantises
+    # (calibration rollouts, and with QAT a fine-tuning): done once here, its integer model
+    # goes to the workers, which then only load it.
+    try:
+        _init_worker(agent_spec, env_cfg, agent_kw)
+    except BaseException:
+        _WORKER.clear()
+        raise
+    if parallel and agent_spec.startswith("int8") and "quant_model" not in agent_kw:
+        agent_kw = {**agent_kw, "quant_model": _WORKER["agent"].q}
     if parallel:
         _WORKER.clear()  # the parent's copy was the check
     bar = tqdm(total=len(jobs), desc=desc or f"evaluate {agent_spec}", disable=not progress, leave=False)

@@ -69,6 +69,9 @@ class RunConfig(StrictModel):
     the firmware, and every one is evaluated on the suite (the multi-seed table)."""
     from_shipped: bool
     workers: Optional[int] = Field(default=None, ge=1)
+    qat: Optional[bool] = None
+    """Quantisation-aware fine-tuning for the export and every int8 evaluation (null: the
+    default, ``sonarfollow.export.qat.DEFAULT_QAT``)."""
     quick: QuickConfig
 
 
@@ -209,12 +212,13 @@ class Pipeline:
         def export():
             from sonarfollow.export.export import export_c
 
-            meta = export_c(self.model, export_dir, self._path(self.cfg.env_config) if self.cfg.env_config else None)
+            meta = export_c(self.model, export_dir, self._path(self.cfg.env_config) if self.cfg.env_config else None,
+                            qat=self.cfg.qat)
             return {k: meta[k] for k in ("sizes", "flash_bytes", "sram_bytes", "error_rollouts", "error_random",
                                          "model_sha256")}
 
         def evaluate_int8():
-            return self._eval(f"int8:{self.model}", "int8-host", kernel="c")
+            return self._eval(f"int8:{self.model}", "int8-host", kernel="c", qat=self.cfg.qat)
 
         def every_seed():
             """The suite for every training seed's model, float and int8 (the chosen one's
@@ -227,7 +231,8 @@ class Pipeline:
                     continue
                 model = self.dir / "train_runs" / f"seed{seed}" / "best_model.zip"
                 out[str(seed)] = {"float": self._eval(str(model), f"seed{seed}/ppo-float")["overall"],
-                                  "int8": self._eval(f"int8:{model}", f"seed{seed}/int8-host", kernel="c")["overall"]}
+                                  "int8": self._eval(f"int8:{model}", f"seed{seed}/int8-host", kernel="c",
+                                                     qat=self.cfg.qat)["overall"]}
             return {"chosen_seed": chosen, "per_seed": out}
 
         def firmware():
@@ -251,7 +256,7 @@ class Pipeline:
             elf = fw_dir / "policy" / "sonarfollow.elf"
             out = {}
             for key, spec, kw in (("baseline", "s-path", {}), ("oracle", "oracle", {}), ("evaluate", str(self.model), {}),
-                                  ("int8", f"int8:{self.model}", {"kernel": "c"}), ("loop", "firmware", {"elf": str(elf)})):
+                                  ("int8", f"int8:{self.model}", {"kernel": "c", "qat": self.cfg.qat}), ("loop", "firmware", {"elf": str(elf)})):
                 out[key] = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["overall"]
             return out
 
@@ -272,14 +277,14 @@ class Pipeline:
                   (lambda: {"shipped": str(self.model)}) if self.from_shipped else train, lambda: [self.model]),
             Stage("evaluate", "evaluate the float policy", lambda: [self.model, env_json, self.seeds, *src("evaluate")], evaluate_float,
                   lambda: [self.dir / "eval" / "ppo-float" / "metrics.json"]),
-            Stage("export", "quantise to int8 and export C", lambda: [self.model, env_json, *src("export")], export,
+            Stage("export", "quantise to int8 and export C", lambda: [self.model, env_json, self.cfg.qat, *src("export")], export,
                   lambda: [export_dir / "sf_policy_data.h"]),
             Stage("int8", "evaluate int8 through the C kernel", lambda: [self.model, export_dir / "sf_policy_data.h", env_json, self.seeds,
-                                                                         *src("int8")], evaluate_int8,
+                                                                         self.cfg.qat, *src("int8")], evaluate_int8,
                   lambda: [self.dir / "eval" / "int8-host" / "metrics.json"]),
             *([] if self.from_shipped else [
                 Stage("seeds", "evaluate every training seed (float and int8)",
-                      lambda: [self.dir / "train_runs", env_json, self.seeds, *src("seeds")], every_seed,
+                      lambda: [self.dir / "train_runs", env_json, self.seeds, self.cfg.qat, *src("seeds")], every_seed,
                       lambda: [self.dir / "train_runs"])]),
             Stage("firmware", "build the firmware", lambda: [export_dir / "sf_policy_data.h", *src("firmware")],
                   firmware, lambda: [fw_dir / "policy" / "sonarfollow.elf"]),
@@ -287,7 +292,8 @@ class Pipeline:
                                                                           *src("loop")], in_the_loop,
                   lambda: [self.dir / "eval" / "firmware" / "metrics.json"]),
             Stage("robustness", "every controller in randomised worlds (the robustness suite)",
-                  lambda: [self.model, fw_dir / "policy" / "sonarfollow.elf", env_json, self.seeds, *src("robustness")],
+                  lambda: [self.model, fw_dir / "policy" / "sonarfollow.elf", env_json, self.seeds, self.cfg.qat,
+                          *src("robustness")],
                   robustness, lambda: [self.dir / "eval" / "robustness"]),
         ]
 

@@ -19,6 +19,7 @@ from sonarfollow.contract import PWM_MAX, UNO, ObservationSpec
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.export.actor import ActorMLP, ModelError, fold_normalisation, load_actor, resolve_model
 from sonarfollow.export.cgen import HEADER_NAME, model_bytes, render_header
+from sonarfollow.export.qat import quantize_with_qat, resolve_qat, training_env_config
 from sonarfollow.export.quantize import QuantModel, calibration_observations, forward_int, quantize
 
 POLICY_FLASH_BUDGET_B = UNO.policy_flash_budget_b
@@ -126,13 +127,31 @@ def _swap(staged: list[tuple[str, Path]]) -> None:
                 old.unlink(missing_ok=True)
 
 
-def build_c_export(model: str | Path | None = None, env_config: str | None = None):
-    """Quantise and render, all in memory: (QuantModel, header text, metadata)."""
+def quantize_model(actor: ActorMLP, env_cfg, model_path: Path | None = None, qat: bool | str | None = None,
+                   log=None) -> tuple[QuantModel, np.ndarray, dict | None]:
+    """The export's quantisation of ``actor`` for ``env_cfg``'s observation: post-training
+    (calibrated on the float policy's rollouts in ``env_cfg``, clip-point search), or with
+    ``qat`` (default :data:`~sonarfollow.export.qat.DEFAULT_QAT`) fine-tuned through the integer
+    arithmetic in the env config the model was trained with (export/qat.py). Returns the model,
+    the calibration observations and the QAT record (None without)."""
+    spec = ObservationSpec.from_env(env_cfg)
+    if not resolve_qat(qat):
+        calib = calibration_observations(actor, env_cfg)
+        return quantize(actor, spec, calib), calib, None
+    train_env = training_env_config(model_path, env_cfg)
+    q, res = quantize_with_qat(actor, spec, train_env, log=log)
+    record = {"train_env_randomized": bool(train_env.randomization.enabled), "best_round": res.best_round,
+              "rounds": res.history, "config": res.config, "tuned_actor_digest": res.actor.digest()}
+    return q, calibration_observations(actor, env_cfg), record
+
+
+def build_c_export(model: str | Path | None = None, env_config: str | None = None, qat: bool | str | None = None):
+    """Quantise and render, all in memory: (QuantModel, header text, metadata). ``qat``: see
+    :func:`quantize_model`."""
     path = resolve_model(model)
     actor = fold_normalisation(load_actor(path))  # VecNormalize statistics into the first layer
     env_cfg = load_env_config(env_config)
-    calib = calibration_observations(actor, env_cfg)
-    q = quantize(actor, ObservationSpec.from_env(env_cfg), calib)
+    q, calib, qat_record = quantize_model(actor, env_cfg, path, qat)
     check_budget(q)
     sha = _sha256(path)
     root = Path(__file__).resolve().parent.parent
@@ -144,12 +163,14 @@ def build_c_export(model: str | Path | None = None, env_config: str | None = Non
         "max_ticks": q.inputs.max_ticks, "inputs": q.inputs.names, "inputs_signature": q.inputs.signature(),
         "error_rollouts": action_error(actor, q, calib),
         "error_random": action_error(actor, q, q.inputs.random_observations(10_000, 0)),
+        "qat": qat_record,
     }
     return q, header, meta
 
 
-def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | None = None) -> dict:
-    q, header, meta = build_c_export(model, env_config)
+def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | None = None,
+             qat: bool | str | None = None) -> dict:
+    q, header, meta = build_c_export(model, env_config, qat)
     out = Path(out_dir)
     _write_atomic({out / HEADER_NAME: header, out / "policy.json": json.dumps(meta, indent=2) + "\n"})
     return meta
@@ -195,15 +216,20 @@ def check_onnx(path: Path, actor: ActorMLP, n: int = 1000) -> float:
     return err
 
 
-def main(model: str | None, out: str, fmt: str, env_config: str | None) -> int:
+def main(model: str | None, out: str, fmt: str, env_config: str | None, qat: str | None = None) -> int:
     if fmt == "onnx":
+        if qat is not None and resolve_qat(qat):
+            raise ValueError("--qat applies to the int8 C export; the ONNX export is the float actor")
         meta = export_onnx(model, out)
         print(f"wrote {out}/policy.onnx (onnxruntime max |error| {meta['onnx_max_abs_error']:.2e})")
         return 0
-    meta = export_c(model, out, env_config)
+    meta = export_c(model, out, env_config, qat)
     er, ed = meta["error_rollouts"], meta["error_random"]
     print(f"wrote {out}/{HEADER_NAME} and policy.json: layers {' -> '.join(map(str, meta['sizes']))}, "
           f"{meta['flash_bytes']} B flash, {meta['sram_bytes']} B SRAM buffers")
+    if meta["qat"] is not None:
+        print(f"quantisation-aware fine-tuning: best round {meta['qat']['best_round']} of "
+              f"{len(meta['qat']['rounds']) - 1}")
     print(f"float vs int8 duty error: rollouts ({er['n']}) max {er['max']:.4f} mean {er['mean']:.5f}; "
           f"random ({ed['n']}) max {ed['max']:.4f} mean {ed['mean']:.5f}")
     return 0

@@ -5,6 +5,7 @@ seeds: 20                 # held-out seeds per scenario for every evaluation sta
 train_seeds: [0]          # training seeds: each trained, the best on validation goes on (e.g. [0, 1, 2])
 from_shipped: false       # true: skip training, start from the shipped policy
 workers: null             # processes for the evaluations (null: one per core)
+qat: null                 # quantisation-aware fine-tuning for the export and int8 evaluations (null: the default)
 quick:                    # what --quick changes: tiny budgets, a first look in < 3 minutes
   seeds: 1
   episode_duration_s: 6.0

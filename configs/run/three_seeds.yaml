@@ -7,6 +7,7 @@ seeds: 20
 train_seeds: [0, 1, 2]
 from_shipped: false
 workers: null
+qat: null
 quick:
   seeds: 1
   episode_duration_s: 6.0
