@@ -1,0 +1,162 @@
+"""Quantisation-aware fine-tuning: the fake-quant forward is the integer arithmetic, bit for bit;
+its gradients train; the DAgger loop is deterministic and never returns worse than its start;
+the export and the int8 agent take the option with clear errors."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import sonarfollow
+
+from sonarfollow.contract import PWM_MAX, ObservationSpec
+from sonarfollow.envs.config import dump_env_config, load_env_config
+from sonarfollow.export.actor import ModelError
+from sonarfollow.export.qat import (FakeQuantActor, QATConfig, fit, qat_finetune, resolve_qat,
+                                    training_env_config)
+from sonarfollow.export.quantize import calibrate, forward_int, quantize
+
+from .conftest import N_OBS, random_actor
+
+TINY = QATConfig(rounds=1, epochs=2, batch_size=512)
+
+
+@pytest.fixture(scope="module")
+def spec(env_cfg):
+    return ObservationSpec.from_env(env_cfg)
+
+
+@pytest.fixture(scope="module")
+def small_actor():
+    return random_actor((N_OBS, 16, 16, 2), seed=3)
+
+
+def _tuned(small_actor, spec):
+    """A fine-tuned fake-quant actor: fitted (through the STE) to targets the PTQ model misses."""
+    obs = spec.random_observations(3000, 1)
+    fq = FakeQuantActor(small_actor, spec, calibrate(small_actor, obs))
+    target = np.clip(small_actor.act(obs) + 0.1, -1, 1)
+    torch.manual_seed(0)
+    fit(fq, obs, target, epochs=3, batch_size=256, learning_rate=1e-3, seed=0)
+    return fq, obs
+
+
+def test_fake_quant_forward_is_the_integer_reference_bit_for_bit(small_actor, spec):
+    fq, obs = _tuned(small_actor, spec)
+    tuned = fq.to_actor()
+    moved = max(float(np.abs(a - b).max()) for a, b in zip(tuned.weights, small_actor.weights))
+    assert moved > 1e-3, "the fit did not move the weights: the test would prove nothing"
+    q = quantize(tuned, spec, obs, act_max=fq.act_max)
+    x = spec.ints_from_obs(spec.random_observations(10_000, 7))
+    got = fq(x).detach().numpy()
+    assert np.array_equal(got, np.rint(got)), "the fake-quant forward left the integers"
+    want = forward_int(q, x)
+    assert np.array_equal(got.astype(np.int64), want), f"{np.sum(got != want)} of {want.size} outputs differ"
+    # and the layers it computed are the export's integers (weights, biases, shifts)
+    assert np.array_equal(fq.quantize(obs).layers[0].w, q.layers[0].w)
+
+
+def test_straight_through_gradients_reach_every_parameter(small_actor, spec):
+    obs = spec.random_observations(500, 2)
+    fq = FakeQuantActor(small_actor, spec, calibrate(small_actor, obs))
+    loss = torch.mean(fq(spec.ints_from_obs(obs)) ** 2)
+    loss.backward()
+    for i, p in enumerate(fq.parameters()):
+        assert p.grad is not None and float(p.grad.abs().max()) > 0, f"parameter {i} gets no gradient"
+
+
+def test_fit_learns_through_the_integer_arithmetic_and_never_worsens_it(small_actor, spec):
+    """A duty offset of 0.1 is a bias the STE fit must learn: the exact integer loss falls a lot."""
+    obs = spec.random_observations(3000, 1)
+    fq = FakeQuantActor(small_actor, spec, calibrate(small_actor, obs))
+    target = np.clip(small_actor.act(obs) + 0.1, -1, 1)
+    before, after = fit(fq, obs, target, epochs=5, batch_size=256, learning_rate=1e-3, seed=0)
+    exact = float(np.mean((forward_int(fq.quantize(obs), spec.ints_from_obs(obs)) / PWM_MAX - target) ** 2))
+    assert exact == pytest.approx(after, rel=1e-12), "the kept weights are not the best epoch's"
+    assert after < 0.5 * before
+    # a learning rate far too large: the kept weights are still never worse than the start
+    fq2 = FakeQuantActor(small_actor, spec, calibrate(small_actor, obs))
+    b2, a2 = fit(fq2, obs, small_actor.act(obs), epochs=2, batch_size=256, learning_rate=0.5, seed=0)
+    assert a2 <= b2
+
+
+def test_qat_finetune_is_deterministic_and_returns_its_best_round(small_actor, spec, env_cfg):
+    a = qat_finetune(small_actor, spec, env_cfg, TINY)
+    b = qat_finetune(small_actor, spec, env_cfg, TINY)
+    for wa, wb in zip(a.actor.weights + a.actor.biases, b.actor.weights + b.actor.biases):
+        assert np.array_equal(wa, wb)
+    assert [h["on_policy_mse"] for h in a.history] == [h["on_policy_mse"] for h in b.history]
+    assert len(a.history) == TINY.rounds + 1
+    assert a.best_round == int(np.argmin([h["on_policy_mse"] for h in a.history]))
+    q = quantize(a.actor, spec, spec.random_observations(10, 0), act_max=a.act_max)
+    x = spec.ints_from_obs(spec.random_observations(2000, 5))
+    assert np.array_equal(forward_int(q, x), forward_int(a.q, x))
+    assert np.array_equal(forward_int(a.q, a.q.golden_in), a.q.golden_out)
+
+
+def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
+    model = tmp_path / "best_model.zip"
+    assert training_env_config(model, env_cfg) is env_cfg  # no config.yaml: the fallback
+    randomized = load_env_config(Path(sonarfollow.__file__).parent / "configs" / "env" / "randomized.yaml")
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"train": {}, "env": dump_env_config(randomized)}))
+    got = training_env_config(model, env_cfg)
+    assert got.randomization.enabled and not env_cfg.randomization.enabled
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"train": {}}))
+    with pytest.raises(ModelError, match="'env' mapping"):
+        training_env_config(model, env_cfg)
+
+
+@pytest.mark.parametrize("kw, match", [({"rounds": -1}, "rounds"), ({"epochs": 0}, "epochs"),
+                                        ({"learning_rate": 0.0}, "learning_rate"), ({"batch_size": 2.5}, "batch_size"),
+                                        ({"seed": True}, "seed")])
+def test_bad_qat_config_is_refused_by_name(kw, match):
+    with pytest.raises(ValueError, match=match):
+        QATConfig(**kw)
+
+
+def test_qat_option_values():
+    assert resolve_qat("on") is True and resolve_qat("off") is False and resolve_qat(False) is False
+    with pytest.raises(ValueError, match="qat option 'maybe'"):
+        resolve_qat("maybe")
+    with pytest.raises(ValueError, match="qat option 2"):
+        resolve_qat(2)
+
+
+def test_fake_quant_refuses_wrong_clip_points(small_actor, spec):
+    with pytest.raises(ValueError, match="act_max"):
+        FakeQuantActor(small_actor, spec, [np.ones(16)])
+    with pytest.raises(ModelError, match="inputs"):
+        FakeQuantActor(random_actor((N_OBS + 1, 16, 2)), spec, [np.ones(16)])
+
+
+def test_unknown_int8_agent_kind_is_refused(env_cfg):
+    from sonarfollow.agents.base import make_agent
+
+    with pytest.raises(ValueError, match="int8-qat"):
+        make_agent("int8-fast:model.zip", env_cfg)
+
+
+@pytest.fixture(scope="module")
+def short_env_yaml(tmp_path_factory):
+    path = tmp_path_factory.mktemp("env") / "short.yaml"
+    path.write_text(yaml.safe_dump({"episode": {"duration_s": 3.0}}))
+    return path
+
+
+def test_export_and_int8_agent_share_the_qat_model(sb3_model_path, short_env_yaml, monkeypatch):
+    import sonarfollow.export.qat as qat_mod
+    from sonarfollow.agents.base import make_agent
+    from sonarfollow.export.export import build_c_export
+
+    monkeypatch.setattr(qat_mod, "QATConfig", lambda: TINY)  # the export's default config, tiny here
+    q, _, meta = build_c_export(sb3_model_path, str(short_env_yaml), qat=True)
+    assert meta["qat"] is not None and len(meta["qat"]["rounds"]) == TINY.rounds + 1
+    agent = make_agent(f"int8-qat:{sb3_model_path}", load_env_config(short_env_yaml))
+    x = q.inputs.ints_from_obs(q.inputs.random_observations(2000, 3))
+    assert np.array_equal(forward_int(agent.q, x), forward_int(q, x))
+    q_ptq, _, meta_ptq = build_c_export(sb3_model_path, str(short_env_yaml), qat="off")
+    assert meta_ptq["qat"] is None
+    with pytest.raises(ValueError, match="qat option"):
+        build_c_export(sb3_model_path, str(short_env_yaml), qat="sometimes")
