@@ -68,6 +68,9 @@ class QATConfig:
     seed: int = 0
     max_rows: int = 200_000
     """Observations kept at most (the oldest float-policy rows stay; later rounds subsample)."""
+    search_clip_points: bool = False
+    """After each fit, search the clip points again for the fine-tuned weights against the
+    trained policy's duty (export/scale_search.py with ``target``)."""
 
     def __post_init__(self):
         for name in ("rounds", "episodes_per_scenario", "epochs", "batch_size", "max_rows"):
@@ -77,6 +80,8 @@ class QATConfig:
                 raise ValueError(f"QAT {name} must be an integer ≥ {lo}, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"QAT seed must be a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.search_clip_points, bool):
+            raise ValueError(f"QAT search_clip_points must be true or false, got {self.search_clip_points!r}")
         lr = self.learning_rate
         if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr <= 1:
             raise ValueError(f"QAT learning_rate must be in (0, 1], got {lr!r}")
@@ -305,7 +310,7 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
         rng = np.random.default_rng(cfg.seed)
         obs = np.asarray(calib_obs, np.float32)
         best_q = fq.quantize(calib_obs)
-        best = (np.inf, 0, fq.to_actor(), best_q)
+        best = (np.inf, 0, fq.to_actor(), best_q, fq.act_max)
         history = []
         for r in range(cfg.rounds + 1):
             q = fq.quantize(calib_obs) if r else best_q
@@ -320,7 +325,7 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
                 log(f"QAT round {r}: on-policy duty error mean {e['mean']:.4f} p99 {e['p99']:.4f} "
                     f"(mse {mse:.2e}), {len(obs)} rows")
             if mse < best[0]:
-                best = (mse, r, fq.to_actor(), q)
+                best = (mse, r, fq.to_actor(), q, fq.act_max)
             if r == cfg.rounds:
                 break
             obs = np.concatenate([obs, visited])
@@ -330,11 +335,13 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
             before, after = fit(fq, obs, actor.act(obs), cfg.epochs, cfg.batch_size, cfg.learning_rate,
                                 cfg.seed * 1000 + r)
             history[-1].update(fit_mse_before=before, fit_mse_after=after)
+            if cfg.search_clip_points:
+                fq.act_max = search_clip_points(fq.to_actor(), spec, obs, target=actor.act(obs))
             if log:
                 log(f"QAT round {r}: fitted on {len(obs)} rows, mean squared duty error {before:.2e} -> {after:.2e}")
     finally:
         torch.set_num_threads(threads)
-    _, r_best, tuned, q_best = best
+    _, r_best, tuned, q_best, act_max = best
     q_best = quantize(tuned, spec, calib_obs, act_max=act_max)  # with golden vectors from the calibration set
     return QATResult(tuned, [np.asarray(m) for m in act_max], q_best, history, r_best, asdict(cfg))
 

@@ -27,16 +27,19 @@ MAX_ROWS = 3000
 
 def search_clip_points(actor: ActorMLP, spec: ObservationSpec, calib_obs: np.ndarray, sweeps: int = 2,
                        gains: tuple[float, ...] = GAINS, percentile: float = 100.0,
-                       report: dict | None = None) -> list[np.ndarray]:
+                       report: dict | None = None, target: np.ndarray | None = None) -> list[np.ndarray]:
     """Per hidden unit the clip point (calibrated point x a gain of ``gains``) that minimises
-    the mean squared duty error on ``calib_obs``. ``report`` (a dict) receives the error before
-    and after."""
+    the mean squared duty error on ``calib_obs``: against the actor's own duty, or ``target``
+    (N, 2; e.g. the trained policy's, when ``actor`` is its fine-tuned copy). ``report`` (a dict)
+    receives the error before and after."""
     obs = np.asarray(calib_obs)
     base = calibrate(actor, obs, percentile)
-    if len(obs) > MAX_ROWS:
-        obs = obs[np.linspace(0, len(obs) - 1, MAX_ROWS).astype(int)]
+    if target is not None and np.shape(target) != (len(obs), 2):
+        raise ValueError(f"target: one duty pair per calibration observation, got shape {np.shape(target)}")
+    rows = np.linspace(0, len(obs) - 1, MAX_ROWS).astype(int) if len(obs) > MAX_ROWS else np.arange(len(obs))
+    obs = obs[rows]
     ints = spec.ints_from_obs(obs)
-    target = np.clip(actor.forward(obs), -1.0, 1.0)
+    target = np.clip(actor.forward(obs) if target is None else np.asarray(target)[rows], -1.0, 1.0)
     g = [np.ones(len(m)) for m in base]
 
     def loss() -> float:

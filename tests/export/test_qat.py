@@ -96,6 +96,15 @@ def test_qat_finetune_is_deterministic_and_returns_its_best_round(small_actor, s
     assert np.array_equal(forward_int(a.q, a.q.golden_in), a.q.golden_out)
 
 
+def test_qat_with_clip_point_search_returns_the_model_of_its_clip_points(small_actor, spec, env_cfg):
+    from dataclasses import replace
+
+    res = qat_finetune(small_actor, spec, env_cfg, replace(TINY, search_clip_points=True))
+    q = quantize(res.actor, spec, spec.random_observations(10, 0), act_max=res.act_max)
+    x = spec.ints_from_obs(spec.random_observations(2000, 5))
+    assert np.array_equal(forward_int(q, x), forward_int(res.q, x))
+
+
 def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
     model = tmp_path / "best_model.zip"
     assert training_env_config(model, env_cfg) is env_cfg  # no config.yaml: the fallback
@@ -110,7 +119,7 @@ def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
 
 @pytest.mark.parametrize("kw, match", [({"rounds": -1}, "rounds"), ({"epochs": 0}, "epochs"),
                                         ({"learning_rate": 0.0}, "learning_rate"), ({"batch_size": 2.5}, "batch_size"),
-                                        ({"seed": True}, "seed")])
+                                        ({"seed": True}, "seed"), ({"search_clip_points": 1}, "search_clip_points")])
 def test_bad_qat_config_is_refused_by_name(kw, match):
     with pytest.raises(ValueError, match=match):
         QATConfig(**kw)

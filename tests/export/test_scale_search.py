@@ -50,3 +50,18 @@ def test_calibration_domains(actor, env_cfg):
 def test_act_max_is_checked(actor, calib, env_cfg):
     with pytest.raises(ValueError, match="act_max"):
         quantize(actor, ObservationSpec.from_env(env_cfg), calib, act_max=[np.ones(3)])
+
+
+def test_search_scores_against_a_given_target(actor, calib, env_cfg):
+    """``target``: the duty the integer model should track (the trained policy's, for a
+    fine-tuned copy); its own duty as target is the default, and a wrong shape is refused."""
+    spec = ObservationSpec.from_env(env_cfg)
+    own = search_clip_points(actor, spec, calib)
+    same = search_clip_points(actor, spec, calib, target=np.clip(actor.forward(calib), -1, 1))
+    assert all(np.array_equal(x, y) for x, y in zip(own, same))
+    report = {}
+    other = np.clip(actor.forward(calib) * 0.5, -1, 1)
+    search_clip_points(actor, spec, calib, report=report, target=other)
+    assert report["mse_after"] <= report["mse_before"]
+    with pytest.raises(ValueError, match="target"):
+        search_clip_points(actor, spec, calib, target=other[:10])
