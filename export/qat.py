@@ -49,8 +49,11 @@ QAT_SEED_BASE = 920_000
 HELD_OUT_SEED_BASE = 980_000
 """Held-out rollouts for the reported duty error (:func:`rollout_duty_error`)."""
 DEFAULT_QAT = False
-"""Whether the export and the int8 agent fine-tune (the README's comparison on three fresh
-policies decides; see ``/work/wt/notes/qat-readme.md``)."""
+"""Whether the export and the int8 agent fine-tune. Off: on the three fresh default-budget
+policies (README, "Quantisation-aware fine-tuning") QAT brought seed 0's int8 RMS gap error from
++20.5 % to +3.9 % of float, but seed 1's from −0.3 % to +2.4 % (in-band −3.8 %) and seed 2's
+not measurably (+55.7 → +53.6 %, a policy whose suite figures move by +27 % under 0.01 duty of
+action noise): not better on all three, which is the bar for a default."""
 
 
 @dataclass(frozen=True)
