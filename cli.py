@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="run the fixed scenario suite and write metrics and plots")
     e.add_argument("--agent", default="s-path",
-                   help="s-path[:CONFIG] | oracle | firmware[:ELF] | int8[:MODEL] | ppo (the shipped policy) | "
+                   help="s-path[:CONFIG] | oracle | firmware[:ELF] | int8[:MODEL] (int8-qat / int8-ptq: "
+                        "quantisation-aware fine-tuning on / off) | ppo (the shipped policy) | "
                         "a trained policy (run folder or .zip)")
     e.add_argument("--seeds", type=_count, default=20, help="held-out seeds per scenario (default 20)")
     e.add_argument("--workers", type=_count, default=None, help="processes (default: one per core)")

@@ -320,10 +320,10 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
             # the int8 policy of this round drives on fresh seeds: its on-policy error, then data
             visited = rollout_observations(int8_policy(q), train_env_cfg, QAT_SEED_BASE + 10_000 * r,
                                            cfg.episodes_per_scenario)
-            e = visited_err = duty_error(actor, q, visited)
+            e = duty_error(actor, q, visited)
             mse = float(np.mean((actor.act(visited) - forward_int(q, spec.ints_from_obs(visited)) / PWM_MAX) ** 2))
             history.append({"round": r, "on_policy_mse": mse, "on_policy_mean": e["mean"],
-                            "on_policy_p99": visited_err["p99"], "rows": int(len(obs))})
+                            "on_policy_p99": e["p99"], "rows": int(len(obs))})
             if log:
                 log(f"QAT round {r}: on-policy duty error mean {e['mean']:.4f} p99 {e['p99']:.4f} "
                     f"(mse {mse:.2e}), {len(obs)} rows")
@@ -344,8 +344,7 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
                 log(f"QAT round {r}: fitted on {len(obs)} rows, mean squared duty error {before:.2e} -> {after:.2e}")
     finally:
         torch.set_num_threads(threads)
-    _, r_best, tuned, q_best, act_max = best
-    q_best = quantize(tuned, spec, calib_obs, act_max=act_max)  # with golden vectors from the calibration set
+    _, r_best, tuned, q_best, act_max = best  # q_best: quantize(tuned, act_max=...) on calib_obs
     return QATResult(tuned, [np.asarray(m) for m in act_max], q_best, history, r_best, asdict(cfg))
 
 
