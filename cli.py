@@ -47,7 +47,7 @@ def _train(args) -> int:
 def _export(args) -> int:
     from sonarfollow.export.export import main
 
-    return main(args.model, args.out, args.format, args.env_config)
+    return main(args.model, args.out, args.format, args.env_config, args.qat)
 
 
 def _run(args) -> int:
@@ -130,7 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="run the fixed scenario suite and write metrics and plots")
     e.add_argument("--agent", default="s-path",
-                   help="s-path[:CONFIG] | oracle | firmware[:ELF] | int8[:MODEL] | ppo (the shipped policy) | "
+                   help="s-path[:CONFIG] | oracle | firmware[:ELF] | int8[:MODEL] (int8-qat / int8-ptq: "
+                        "quantisation-aware fine-tuning on / off) | ppo (the shipped policy) | "
                         "a trained policy (run folder or .zip)")
     e.add_argument("--seeds", type=_count, default=20, help="held-out seeds per scenario (default 20)")
     e.add_argument("--workers", type=_count, default=None, help="processes (default: one per core)")
@@ -153,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--out", required=True, help="output folder (e.g. firmware/src/generated)")
     x.add_argument("--format", choices=("c", "onnx"), default="c")
     x.add_argument("--env-config", default=None)
+    x.add_argument("--qat", choices=("on", "off"), default=None,
+                   help="quantisation-aware fine-tuning through the integer arithmetic (default: "
+                        "sonarfollow.export.qat.DEFAULT_QAT)")
     x.set_defaults(func=_export)
 
     r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")
