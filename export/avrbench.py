@@ -2,8 +2,10 @@
 reference and exact cycle counts, interrupts off.
 
 ``python -m sonarfollow.export.avrbench`` prints cycles per inference and per multiply-
-accumulate for random actors of the sizes the firmware may take (16×16, 24×24, 32×32 with 8 and
-16 inputs). :func:`run_on_avr` is what the tests use.
+accumulate for random actors of the sizes the firmware may take (16×16, 24×24, 32×32 with 8, 12
+— the default observation — and 16 inputs); ``--profile`` times every layer on its own over
+several shapes and fits cycles = fixed + per row · rows + per MAC · MACs per kind of layer (where
+the cycles go). :func:`run_on_avr` is what the tests use.
 """
 
 from __future__ import annotations
@@ -119,11 +121,26 @@ def run_on_avr(q: QuantModel, x: np.ndarray, workdir: Path | None = None) -> Avr
         return run_elf(build_bench(q, x, out), len(np.atleast_2d(x)), q.sizes[-1])
 
 
-def random_model(n_in: int, hidden: tuple[int, ...], seed: int = 0) -> QuantModel:
-    """A quantised random actor with the default input spec (6 ranges + 2 actions, or more
-    ranges for a wider input), calibrated on random observations."""
+def bench_spec(n_in: int):
+    """The observation of a bench actor with ``n_in`` inputs: the default env config's when it
+    has that many (12: ranges, previous duties, echo memory), else reading pairs and the previous
+    action (8: 3 pairs + 2, 16: 7 pairs + 2)."""
     from sonarfollow.contract import ObservationSpec
     from sonarfollow.envs.config import load_env_config
+
+    default = ObservationSpec.from_env(load_env_config())
+    if n_in == default.n:
+        return default
+    if n_in % 2 or n_in < 4:
+        raise ValueError(f"the bench's inputs are reading pairs and the previous action: n_in must be even "
+                         f"and >= 4 (or {default.n}, the default observation), got {n_in}")
+    return ObservationSpec.from_env(load_env_config(overrides={"observation": {
+        "history": (n_in - 2) // 2, "features": ["ranges", "prev_duty"]}}))
+
+
+def random_model(n_in: int, hidden: tuple[int, ...], seed: int = 0) -> QuantModel:
+    """A quantised random actor with the observation of :func:`bench_spec`, calibrated on
+    random observations."""
     from sonarfollow.export.actor import ActorMLP
     from sonarfollow.export.quantize import quantize
 
@@ -131,10 +148,7 @@ def random_model(n_in: int, hidden: tuple[int, ...], seed: int = 0) -> QuantMode
     sizes = (n_in, *hidden, 2)
     ws = [(rng.standard_normal((b, a)) / np.sqrt(a)).astype(np.float32) for a, b in zip(sizes, sizes[1:])]
     bs = [(rng.standard_normal(b) * 0.1).astype(np.float32) for b in sizes[1:]]
-    if n_in % 2:
-        raise ValueError(f"the bench's inputs are reading pairs and the previous action: n_in must be even, got {n_in}")
-    spec = ObservationSpec.from_env(load_env_config(overrides={"observation": {
-        "history": (n_in - 2) // 2, "features": ["ranges", "prev_duty"]}}))
+    spec = bench_spec(n_in)
     obs = spec.random_observations(512, seed)
     return quantize(ActorMLP(ws, bs), spec, obs)
 
@@ -144,7 +158,65 @@ def random_inputs(q: QuantModel, n: int, seed: int = 1) -> np.ndarray:
     return q.inputs.random_ints(n, seed)
 
 
-SIZES = [(8, (16, 16)), (16, (16, 16)), (8, (24, 24)), (16, (24, 24)), (8, (32, 32)), (16, (32, 32))]
+SIZES = [(n_in, (h, h)) for h in (16, 24, 32) for n_in in (8, 12, 16)]
+
+PROFILE_SHAPES = [(n_in, (h1, h2)) for n_in in (8, 16) for h1, h2 in ((8, 16), (16, 8), (24, 32), (32, 24), (32, 32))]
+"""Shapes the profile fits its per-part costs on (rows in groups of four; int16 layers of 8 and
+16 inputs, uint8 layers of 8 to 32 inputs, output layers of 8 to 32)."""
+LAYER_KINDS = ("int16 -> uint8", "uint8 -> uint8", "uint8 -> int16")
+
+
+def profile_layers(q: QuantModel, x: np.ndarray) -> np.ndarray:
+    """Median cycles of each of the three layers of ``q`` on the AVR (interrupts off) over ``x``;
+    checks the outputs bit for bit against the reference."""
+    from sonarfollow.export.quantize import forward_int
+
+    if len(q.layers) != 3:
+        raise ValueError(f"the profile times three-layer actors, got {len(q.layers)} layers")
+    with tempfile.TemporaryDirectory(prefix="sfavrprof-") as d:
+        out = Path(d)
+        build_bench(q, x, out)  # writes the headers
+        elf = out / "profile.elf"
+        cmd = ["avr-gcc", *AVR_CFLAGS, f"-I{out}", f"-I{SRC}", str(BENCH / "profile.c"), str(SRC / "sf_mlp.c"),
+               "-o", str(elf)]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"building the AVR profile failed:\n{' '.join(cmd)}\n{res.stderr}")
+        res = subprocess.run(["simavr", "-m", "atmega328p", "-f", "16000000", str(elf)],
+                             capture_output=True, text=True, timeout=120)
+    rows = [[int(v) for v in l.rstrip(".").split()[1:]] for l in _ANSI.sub("", res.stdout + res.stderr).splitlines()
+            if l.startswith("P ")]
+    if len(rows) != len(x):
+        raise RuntimeError(f"the AVR profile did not complete ({len(rows)} of {len(x)} results)")
+    a = np.asarray(rows, dtype=np.int64)
+    if not np.array_equal(a[:, 3:], forward_int(q, x)):
+        raise RuntimeError("the AVR profile's outputs differ from forward_int")
+    return np.median(a[:, :3], axis=0)
+
+
+def profile(n: int = 16) -> dict[str, dict[str, float]]:
+    """Per kind of layer, the least-squares fit cycles ≈ fixed + per_row · rows + per_mac · MACs
+    (+ per_input · inputs) over :data:`PROFILE_SHAPES`, and the largest residual."""
+    pts: dict[str, list[tuple[int, int, float]]] = {k: [] for k in LAYER_KINDS}
+    for n_in, hidden in PROFILE_SHAPES:
+        q = random_model(n_in, hidden)
+        cyc = profile_layers(q, random_inputs(q, n))
+        for kind, l, c in zip(LAYER_KINDS, q.layers, cyc):
+            pts[kind].append((l.w.shape[1], l.w.shape[0], float(c)))
+    fits = {}
+    for kind, p in pts.items():
+        y = np.array([c for *_, c in p])
+        if len({o for _, o, _ in p}) > 1:
+            a = np.array([[1.0, o, i * o, i] for i, o, _ in p])
+            coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+            fit = dict(zip(("fixed", "per_row", "per_mac", "per_input"), coef))
+        else:  # the output layer: always the same rows, so per row is in fixed and per input in per MAC
+            o = p[0][1]
+            a = np.array([[1.0, i * o] for i, _, _ in p])
+            coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+            fit = {"fixed": coef[0], "per_row": float("nan"), "per_mac": coef[1], "per_input": float("nan")}
+        fits[kind] = {**fit, "max_residual": float(np.abs(a @ coef - y).max())}
+    return fits
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,7 +224,18 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-n", type=int, default=64, help="inputs per actor (default 64)")
+    ap.add_argument("--profile", action="store_true", help="per-layer profile: cycles per MAC, per row, per layer")
     args = ap.parse_args(argv)
+    if args.n < 1:
+        raise SystemExit(f"-n {args.n}: at least one input per actor")
+    if args.profile:
+        print("| layer | fixed | per row | per MAC | per input | max residual |  (cycles; output layer: 2 rows,"
+              " per row in fixed, per input in per MAC)")
+        print("|---|---|---|---|---|---|")
+        for kind, f in profile(min(args.n, 16)).items():
+            print(f"| {kind} | {f['fixed']:.0f} | {f['per_row']:.1f} | {f['per_mac']:.2f} | {f['per_input']:.1f} "
+                  f"| {f['max_residual']:.0f} |")
+        return 0
     print("| actor | MACs | cycles (median, min–max) | cycles/MAC | bit-exact |")
     print("|---|---|---|---|---|")
     ok = True

@@ -1,0 +1,89 @@
+/* Per-layer profile of the int8 kernel on the ATmega328P in simavr: runs each layer of a
+ * three-layer exported policy (sf_policy_data.h on the include path; int16 -> uint8 -> uint8 ->
+ * int16) over the inputs of sf_bench_inputs.h with interrupts off, timing each sf_dense_* call
+ * with Timer1 at clk/1, and prints through the UART:
+ *   "P <cycles layer 0> <cycles layer 1> <cycles layer 2> <out0> <out1>"   per input
+ *   "D"                                                                    at the end
+ * Built and run by export/avrbench.py (python -m sonarfollow.export.avrbench --profile). */
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <stdint.h>
+
+#include "sf_bench_inputs.h"
+#include "sf_mlp.h"
+#include "sf_pgm.h"
+#define SF_POLICY_DATA_IMPL
+#include "sf_policy_data.h"
+
+_Static_assert(SF_POLICY_N_LAYERS == 3, "the profile times three-layer policies");
+
+static void put(char c)
+{
+    while (!(UCSR0A & (1u << UDRE0))) {
+    }
+    UDR0 = (uint8_t)c;
+}
+
+static void put_int(int32_t v)
+{
+    char buf[12];
+    uint8_t n = 0;
+    uint32_t u = v < 0 ? (uint32_t)(-v) : (uint32_t)v;
+    do {
+        buf[n++] = (char)('0' + u % 10u);
+        u /= 10u;
+    } while (u);
+    put(' ');
+    if (v < 0) {
+        put('-');
+    }
+    while (n) {
+        put(buf[--n]);
+    }
+}
+
+int main(void)
+{
+    cli();
+    UBRR0 = 8;
+    UCSR0B = (uint8_t)(1u << TXEN0);
+    TCCR1A = 0;
+    TCCR1B = (uint8_t)(1u << CS10);
+    static int16_t in[SF_BENCH_N_IN];
+    static int16_t out[SF_BENCH_N_OUT];
+    static uint8_t a[SF_POLICY_MAX_HIDDEN], b[SF_POLICY_MAX_HIDDEN];
+    TCNT1 = 0;
+    uint16_t t0 = TCNT1;
+    const uint16_t overhead = (uint16_t)(TCNT1 - t0);
+    uint16_t t[3];
+    for (uint16_t k = 0; k < SF_BENCH_N; k++) {
+        for (uint8_t i = 0; i < SF_BENCH_N_IN; i++) {
+            in[i] = SF_READ_I16(&sf_bench_in[k * SF_BENCH_N_IN + i]);
+        }
+        TCNT1 = 0;
+        t0 = TCNT1;
+        sf_dense_i16_u8(&sf_layers[0], in, a);
+        t[0] = (uint16_t)(TCNT1 - t0 - overhead);
+        TCNT1 = 0;
+        t0 = TCNT1;
+        sf_dense_u8_u8(&sf_layers[1], a, b);
+        t[1] = (uint16_t)(TCNT1 - t0 - overhead);
+        TCNT1 = 0;
+        t0 = TCNT1;
+        sf_dense_u8_i16(&sf_layers[2], b, out);
+        t[2] = (uint16_t)(TCNT1 - t0 - overhead);
+        put('P');
+        for (uint8_t j = 0; j < 3; j++) {
+            put_int(t[j]);
+        }
+        for (uint8_t o = 0; o < SF_BENCH_N_OUT; o++) {
+            put_int(out[o]);
+        }
+        put('\n');
+    }
+    put('D');
+    put('\n');
+    sleep_mode(); /* interrupts off: simavr ends the run */
+    return 0;
+}
