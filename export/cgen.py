@@ -33,7 +33,7 @@ def model_regions(q: QuantModel) -> list[tuple[str, bytes]]:
     regions = []
     for i, l in enumerate(q.layers):
         regions.append((f"sf_w{i}", kernel_weights(l.w).astype(np.uint8).tobytes()))
-        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0).tobytes()))
+        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0, bounds=(l.lo, l.hi)).tobytes()))
     regions.append(("sf_golden_in", np.asarray(q.golden_in, dtype="<i2").tobytes()))
     regions.append(("sf_golden_out", np.asarray(q.golden_out, dtype="<i2").tobytes()))
     dims = b"".join(np.array([l.w.shape[1], l.w.shape[0]], dtype=np.uint8).tobytes()
@@ -67,11 +67,22 @@ def kernel_weights(w: np.ndarray) -> np.ndarray:
     return np.concatenate(parts)
 
 
-def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
+ACC24_MAX = 2**23 - 1
+"""uint8-input layers accumulate in 24 bits on the AVR: every value a row can take must fit."""
+
+
+def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, bounds: tuple[int, int] | None = None,
+                shift: np.ndarray | None = None) -> np.ndarray:
     """The bias as stored: for int16 inputs the kernel offsets each input by +32768 (to multiply
     unsigned), so -32768 · sum_i (w + 128) is folded in here. Refuses a layer whose kernel
     sums could leave int32 at any step: the dot product of offset inputs (< n · 65536 · 255),
-    the input-sum correction (128 · sum x) and the folded bias."""
+    the input-sum correction (128 · sum x) and the folded bias.
+
+    uint8 inputs (with the row's output ``bounds`` and ``shift``): the AVR accumulates in 24
+    bits, so a bias so large that the row is saturated for every input (v = w·x + b beyond
+    ``hi · 2^s`` or below ``(lo + 1) · 2^s`` whatever x in [0, 255]) is moved to the nearest
+    value that still saturates — the same output for every input — and every value of
+    w·x + b must then fit 24 bits (else refused)."""
     w = np.asarray(w, dtype=np.int64)
     kb = np.asarray(b, dtype=np.int64).copy()
     n = w.shape[1]
@@ -80,6 +91,21 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
         x_max, dot_max = 32768, n * 65535 * 255
     else:
         x_max, dot_max = 255, n * 255 * 255
+        if bounds is not None:
+            if shift is None:
+                raise ValueError("kernel_bias: the rows' shifts come with their bounds")
+            lo, hi = bounds
+            s = np.asarray(shift, dtype=np.int64)
+            v_min = kb + 255 * np.where(w < 0, w, 0).sum(axis=1)
+            v_max = kb + 255 * np.where(w > 0, w, 0).sum(axis=1)
+            top, bottom = hi * 2 ** s, (lo + 1) * 2 ** s - 1  # v >= top: always hi; v <= bottom: always lo
+            kb = np.where(v_min > top, kb - (v_min - top), kb)
+            kb = np.where(v_max < bottom, kb + (bottom - v_max), kb)
+        reach = np.abs(kb) + 255 * np.abs(w).sum(axis=1)
+        if np.any(reach > ACC24_MAX):
+            k = int(np.argmax(reach))
+            raise ValueError(f"row {k} of a layer of {n} uint8 inputs: its values (up to {int(reach[k])}) do not "
+                             f"fit the AVR kernel's 24-bit accumulator")
     worst = np.abs(kb) + 128 * n * x_max + dot_max
     if np.any(worst > 2**31 - 1):
         raise ValueError(f"a layer of {n} inputs: the kernel's int32 sums could overflow (bound {int(worst.max())})")
@@ -87,20 +113,31 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
 
 
 REC_BYTES = 6
-"""Per row: the kernel bias (int32, little-endian), the shift s, m = 2^(8 − (s & 7)) or 0."""
+"""Per row: the kernel bias (int32, little-endian), the shift s, the multiplier m (below)."""
 
 
-def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
-    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes."""
-    kb = kernel_bias(w, b, int16_inputs).astype("<i4")
+def multiplier(shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
+    """The requantisation multiplier of each row's record: the AVR kernel computes floor(v / 2^s)
+    as a byte selection by s (0 | 1..8 | 9..16 | 17..) and a multiply by m = 2^(8 − r),
+    r = s − 8·((s − 1) // 8) in 1..8, keeping the high byte; m = 0 for s = 0 (unused). A 24-bit
+    accumulator (uint8 inputs) has floor(v / 2^s) = floor(v / 2^24) for s >= 24: m of s = 24."""
+    s = np.asarray(shift, dtype=np.int64)
+    s = s if int16_inputs else np.minimum(s, 24)
+    return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
+
+
+def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
+                bounds: tuple[int, int] | None = None) -> np.ndarray:
+    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes; ``bounds`` (the
+    layer's lo, hi) lets :func:`kernel_bias` keep a uint8-input row inside 24 bits."""
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
-    m = np.where(s & 7, 1 << (8 - (s & 7)), 0)
+    kb = kernel_bias(w, b, int16_inputs, bounds, s).astype("<i4")
     rec = np.zeros((len(kb), REC_BYTES), dtype=np.uint8)
     rec[:, :4] = kb.view(np.uint8).reshape(-1, 4)
     rec[:, 4] = s
-    rec[:, 5] = m
+    rec[:, 5] = multiplier(s, int16_inputs)
     return rec.reshape(-1)
 
 
@@ -115,7 +152,8 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * actor digest: {q.source_digest}",
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
         " * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:",
-        " * -32768 * sum(w + 128) folded in), shift, multiplier;",
+        " * -32768 * sum(w + 128) folded in; later layers: a row saturated for every input moved",
+        " * to the nearest bias that still is), shift, multiplier;",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",
         f" * flash (model data): {model_bytes(q)} B; SRAM (inference buffers): {q.sram_bytes()} B */",
@@ -152,7 +190,8 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
     out.append("#ifdef SF_POLICY_DATA_IMPL\n")
     for i, l in enumerate(q.layers):
         out.append(_array("uint8_t", f"sf_w{i}", kernel_weights(l.w)))
-        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0), per_line=12))
+        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0,
+                                                            bounds=(l.lo, l.hi)), per_line=12))
     for i, l in enumerate(q.layers):
         want = (-PWM_MAX, PWM_MAX) if i == n_layers - 1 else (0, ACT_MAX)
         if (l.lo, l.hi) != want:

@@ -40,13 +40,18 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 }
 
 #ifdef __AVR__
-/* The dot products of a whole layer, in assembly (file-scope, avr-gcc's calling convention:
- * acc r25:24, w r23:22, x r21:20, n_in r18, n_out r16; r2-r17 and Y saved). Registers:
- * Z walks the weights, X the inputs (reset per group), Y the int32 results; r18 is the low
- * byte of X one past the last input (the loop's end test; needs n_in >= 1 and < 128 inputs),
- * r19 the rows left, r24 the weight, r25 zero; accumulators from r2 up. */
-void sf_dots_u8(int32_t *acc, const uint8_t *w, const uint8_t *x, uint8_t n_in, uint8_t n_out);
-void sf_dots_i16(int32_t *acc, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out);
+/* A whole layer in assembly (file-scope, so arduino-mk needs no .S rule; avr-gcc's calling
+ * convention: y r25:24, w r23:22, x r21:20, n_in r18, n_out r16, rec r15:14, out16 r12;
+ * r2-r17 and Y saved): the sum of the inputs (the offset-binary correction -128 * sum x), then
+ * per group of rows the dot products in registers, started from that correction (SRAM, lds),
+ * then per row the requantisation subroutine on the accumulator moved into V: bias from the
+ * row record, shift, saturation, store through Y. Z walks the weights; during a group's
+ * requantisation X keeps the weight pointer and Z walks the records. The rows of a group are
+ * assigned to accumulators so that the group's first row is already in V. r25 is zero. */
+void sf_layer_u8(void *y, const uint8_t *w, const uint8_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
+                 uint8_t out16);
+void sf_layer_i16(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
+                  uint8_t out16);
 
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
@@ -59,141 +64,163 @@ void sf_dots_i16(int32_t *acc, const uint8_t *w, const int16_t *x, uint8_t n_in,
     SF_S(pop r4) SF_S(pop r3) SF_S(pop r2)
 /* uint8 input v = r22, weight r24: 24-bit acc (a, b, c) += w * v */
 #define SF_MAC8(a, b, c) SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25)
-#define SF_CLR3(a, b, c) SF_S(clr a) SF_S(clr b) SF_S(clr c)
-#define SF_ST3(a, b, c) SF_S(st Y+, a) SF_S(st Y+, b) SF_S(st Y+, c) SF_S(st Y+, r25)
 /* int16 input offset to unsigned (lo r22, hi r23): 32-bit acc (a, b, c, d) += w * (hi:lo) */
 #define SF_MAC16(a, b, c, d)                                                                                     \
     SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(adc d, r25)       \
     SF_S(mul r24, r23) SF_S(add b, r0) SF_S(adc c, r1) SF_S(adc d, r25)
-#define SF_CLR4(a, b, c, d) SF_S(clr a) SF_S(clr b) SF_S(clr c) SF_S(clr d)
-#define SF_ST4(a, b, c, d) SF_S(st Y+, a) SF_S(st Y+, b) SF_S(st Y+, c) SF_S(st Y+, d)
 #define SF_LD8 SF_S(ld r22, X+)
 #define SF_LD16 SF_S(ld r22, X+) SF_S(ld r23, X+) SF_S(subi r23, 0x80)
+/* an accumulator started from the layer's input-sum correction */
+#define SF_INIT3(a, b, c) SF_S(lds a, sf_mlp_off) SF_S(lds b, sf_mlp_off + 1) SF_S(lds c, sf_mlp_off + 2)
+#define SF_INIT4(a, b, c, d) SF_INIT3(a, b, c) SF_S(lds d, sf_mlp_off + 3)
 
-__asm__(".section .text.sf_dots_u8,\"ax\",@progbits\n\t"
-        ".global sf_dots_u8\n\t"
-        ".type sf_dots_u8, @function\n"
-        "sf_dots_u8:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r30, r22) SF_S(mov r19, r16) SF_S(bst r18, 0) SF_S(add r18, r20)
-        SF_S(clr r25) ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_S(movw r26, r20)
-        SF_CLR3(r2, r3, r4) SF_CLR3(r5, r6, r7) SF_CLR3(r8, r9, r10) SF_CLR3(r11, r12, r13)
-        SF_S(brts 3f) /* an even number of inputs: two per iteration */
-        "1:\n\t" SF_LD8 SF_MAC8(r2, r3, r4) SF_MAC8(r5, r6, r7) SF_MAC8(r8, r9, r10) SF_MAC8(r11, r12, r13)
-        SF_LD8 SF_MAC8(r2, r3, r4) SF_MAC8(r5, r6, r7) SF_MAC8(r8, r9, r10) SF_MAC8(r11, r12, r13)
-        SF_S(cp r26, r18) SF_S(brne 1b) SF_S(rjmp 4f)
-        "3:\n\t" SF_LD8 SF_MAC8(r2, r3, r4) SF_MAC8(r5, r6, r7) SF_MAC8(r8, r9, r10) SF_MAC8(r11, r12, r13)
-        SF_S(cp r26, r18) SF_S(brne 3b)
-        "4:\n\t" SF_ST3(r2, r3, r4) SF_ST3(r5, r6, r7) SF_ST3(r8, r9, r10) SF_ST3(r11, r12, r13)
+/* The requantisation of one row, shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
+ * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
+ * record (bias int32, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
+ * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
+ * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output: 0 if v < 0, 255 if it does not fit a byte; PWM: clamped to
+ * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
+__asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
+        ".local sf_mlp_off\n"
+        "sf_mlp_off: .skip 4\n\t"
+        ".local sf_mlp_rec\n"
+        "sf_mlp_rec: .skip 2\n\t"
+        ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
+        "sf_rq24:\n\t"
+        SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
+        SF_S(lpm r22, Z+) SF_S(adc r16, r22) SF_S(adiw r30, 1) /* the bias fits 24 bits (the exporter checks) */
+        SF_S(lpm r22, Z+) SF_S(lpm r23, Z+)
+        ".Lrq_core:\n\t"
+        SF_S(brts .Lrq_pwm)
+        SF_S(sbrc r16, 7) SF_S(rjmp .Lrq_zero)
+        SF_S(cpi r22, 9) SF_S(brsh .Lrq_q12)
+        SF_S(tst r16) SF_S(brne .Lrq_sat)
+        SF_S(tst r22) SF_S(breq .Lrq_s0)
+        SF_S(mul r15, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
+        SF_S(mul r14, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
+        ".Lrq_s0:\n\t" SF_S(tst r15) SF_S(brne .Lrq_sat) SF_S(st Y+, r14) SF_S(ret)
+        ".Lrq_q12:\n\t" SF_S(cpi r22, 17) SF_S(brsh .Lrq_q2)
+        SF_S(mul r16, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
+        SF_S(mul r15, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
+        ".Lrq_q2:\n\t" SF_S(mul r16, r23) SF_S(st Y+, r1) SF_S(ret) /* v < 2^23: no saturation */
+        ".Lrq_sat:\n\t" SF_S(ldi r22, 255) SF_S(st Y+, r22) SF_S(ret)
+        ".Lrq_zero:\n\t" SF_S(st Y+, r25) SF_S(ret)
+        /* PWM: u = the selected 16 bits (signed), floor(u * m / 256) = MULSU(u_hi, m) + hi(u_lo * m)
+         * into r22:r24, then clamped */
+        ".Lrq_pwm:\n\t"
+        SF_S(cpi r22, 9) SF_S(brsh .Lp_q12)
+        SF_S(cpi r22, 8) SF_S(brne 4f) SF_S(mov r24, r15) SF_S(mov r22, r16) SF_S(rjmp .Lp_clamp) /* s = 8: v >> 8 */
+        "4:\n\t" /* s <= 7: non-saturated results lie within 16 bits */
+        SF_S(mov r24, r15) SF_S(lsl r24) SF_S(sbc r24, r24) SF_S(cp r16, r24) SF_S(breq 1f)
+        SF_S(mov r22, r16) SF_S(rjmp .Lp_sat) /* v does not fit 16 bits: saturate by its sign */
+        "1:\n\t" SF_S(tst r22) SF_S(brne 2f) SF_S(mov r24, r14) SF_S(mov r22, r15) SF_S(rjmp .Lp_clamp)
+        "2:\n\t" SF_S(mov r22, r15) SF_S(mulsu r22, r23) SF_S(mov r24, r0) SF_S(mov r22, r1)
+        SF_S(mul r14, r23) SF_S(add r24, r1) SF_S(adc r22, r25) SF_S(rjmp .Lp_clamp)
+        ".Lp_q12:\n\t" SF_S(cpi r22, 17) SF_S(brsh .Lp_q2)
+        SF_S(mov r22, r16) SF_S(mulsu r22, r23) SF_S(mov r24, r0) SF_S(mov r22, r1)
+        SF_S(mul r15, r23) SF_S(add r24, r1) SF_S(adc r22, r25) SF_S(rjmp .Lp_clamp)
+        ".Lp_q2:\n\t" SF_S(mulsu r16, r23) SF_S(mov r24, r1) SF_S(mov r22, r1) SF_S(lsl r22) SF_S(sbc r22, r22)
+        ".Lp_clamp:\n\t" /* r22:r24 signed: keep -255..255, else saturate */
+        SF_S(tst r22) SF_S(breq .Lp_store) SF_S(cpi r22, 0xFF) SF_S(brne .Lp_sat) SF_S(tst r24)
+        SF_S(brne .Lp_store) SF_S(ldi r24, 1) SF_S(rjmp .Lp_store) /* -256 -> -255 */
+        ".Lp_sat:\n\t" SF_S(sbrc r22, 7) SF_S(rjmp 3f) SF_S(ldi r24, 255) SF_S(clr r22) SF_S(rjmp .Lp_store)
+        "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
+        ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
+        "sf_rq32:\n\t"
+        SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
+        SF_S(lpm r22, Z+) SF_S(adc r16, r22) SF_S(lpm r22, Z+) SF_S(adc r17, r22)
+        SF_S(lpm r22, Z+) SF_S(lpm r23, Z+)
+        SF_S(cpi r22, 9) SF_S(brlo 1f)
+        SF_S(mov r14, r15) SF_S(mov r15, r16) SF_S(mov r16, r17) SF_S(subi r22, 8) SF_S(rjmp .Lrq_core)
+        "1:\n\t" /* s <= 8: v must fit 24 bits, else saturate by the sign of r17 */
+        SF_S(mov r24, r16) SF_S(lsl r24) SF_S(sbc r24, r24) SF_S(cp r17, r24) SF_S(brne 3f) SF_S(rjmp .Lrq_core)
+        "3:\n\t" SF_S(brts 2f) SF_S(sbrc r17, 7) SF_S(rjmp .Lrq_zero) SF_S(rjmp .Lrq_sat)
+        "2:\n\t" SF_S(mov r22, r17) SF_S(rjmp .Lp_sat)
+        ".text\n");
+
+/* uint8 inputs: accumulators V = (r14, r15, r16) row 0 of a group, (r6, r7, r12) row 1,
+ * (r4, r5, r11) row 2, (r2, r3, r10) row 3; r8:r9 the record pointer, r13 n_in (its bit 0
+ * picks the entry into the two-input loop), r18 the low byte of X one past the last input
+ * (needs 1 <= n_in < 128), r19 the rows left. */
+#define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
+__asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
+        ".global sf_layer_u8\n\t"
+        ".type sf_layer_u8, @function\n"
+        "sf_layer_u8:\n\t" SF_PUSH_ALL
+        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(mov r19, r16) SF_S(movw r30, r22)
+        SF_S(clr r25) SF_S(mov r13, r18)
+        /* -128 * sum x (24 bits) */
+        SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(add r22, r0) SF_S(adc r23, r25) SF_S(dec r24) SF_S(brne 1b)
+        SF_S(clr r24) SF_S(lsr r23) SF_S(ror r22) SF_S(ror r24)
+        SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r22) SF_S(sbc r17, r23)
+        SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
+        SF_S(add r18, r20)
+        ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12) SF_INIT3(r4, r5, r11) SF_INIT3(r2, r3, r10)
+        SF_S(sbrc r13, 0) SF_S(rjmp 3f)
+        "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
+        "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
+        SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
+                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
+                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
-        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brsh 2f) SF_S(rjmp .Lu8_g1) "2:\n\t" SF_S(movw r26, r20)
-        SF_CLR3(r2, r3, r4) SF_CLR3(r5, r6, r7)
-        "1:\n\t" SF_LD8 SF_MAC8(r2, r3, r4) SF_MAC8(r5, r6, r7) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_ST3(r2, r3, r4) SF_ST3(r5, r6, r7) SF_S(subi r19, 2)
-        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(brne 2f) SF_S(rjmp .Lu8_done) "2:\n\t" SF_S(movw r26, r20) SF_CLR3(r2, r3, r4)
-        "1:\n\t" SF_LD8 SF_MAC8(r2, r3, r4) SF_S(cp r26, r18) SF_S(brne 1b) SF_ST3(r2, r3, r4)
+        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_S(movw r26, r20)
+        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12)
+        SF_S(sbrc r13, 0) SF_S(rjmp 3f)
+        "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
+        "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_S(subi r19, 2)
+        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Lu8_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_dots_u8, .-sf_dots_u8\n\t"
+        ".size sf_layer_u8, .-sf_layer_u8\n\t"
         ".text\n");
 
-__asm__(".section .text.sf_dots_i16,\"ax\",@progbits\n\t"
-        ".global sf_dots_i16\n\t"
-        ".type sf_dots_i16, @function\n"
-        "sf_dots_i16:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r30, r22) SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20) SF_S(clr r25)
+/* int16 inputs: V = r14..r17 row 0, r10..r13 row 1, r6..r9 row 2, r2..r5 row 3; the record
+ * pointer in SRAM (sf_mlp_rec); r18 the low byte of X one past the last input (n_in < 128),
+ * r19 the rows left. */
+#define SF_GROUP_END_I16(...)                                                                                    \
+    SF_S(movw r26, r30) SF_S(lds r30, sf_mlp_rec) SF_S(lds r31, sf_mlp_rec + 1) __VA_ARGS__                       \
+    SF_S(sts sf_mlp_rec, r30) SF_S(sts sf_mlp_rec + 1, r31) SF_S(movw r30, r26)
+__asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
+        ".global sf_layer_i16\n\t"
+        ".type sf_layer_i16, @function\n"
+        "sf_layer_i16:\n\t" SF_PUSH_ALL
+        SF_S(movw r28, r24) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(bst r12, 0)
+        SF_S(movw r30, r22) SF_S(clr r25)
+        /* -128 * sum x (x signed; the sum in 24 bits, the correction in 32) */
+        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
+        SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
+        SF_S(clr r0) SF_S(asr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r24:r23:r22:r0 */
+        SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(clr r4)
+        SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23) SF_S(sbc r4, r24)
+        SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3) SF_S(sts sf_mlp_off + 3, r4)
+        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
         ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_S(movw r26, r20)
-        SF_CLR4(r2, r3, r4, r5) SF_CLR4(r6, r7, r8, r9) SF_CLR4(r10, r11, r12, r13) SF_CLR4(r14, r15, r16, r17)
-        "1:\n\t" SF_LD16 SF_MAC16(r2, r3, r4, r5) SF_MAC16(r6, r7, r8, r9) SF_MAC16(r10, r11, r12, r13)
-        SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_ST4(r2, r3, r4, r5) SF_ST4(r6, r7, r8, r9) SF_ST4(r10, r11, r12, r13) SF_ST4(r14, r15, r16, r17)
+        SF_INIT4(r14, r15, r16, r17) SF_INIT4(r10, r11, r12, r13) SF_INIT4(r6, r7, r8, r9) SF_INIT4(r2, r3, r4, r5)
+        "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_MAC16(r6, r7, r8, r9)
+        SF_MAC16(r2, r3, r4, r5) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32)
+                         SF_S(movw r14, r6) SF_S(movw r16, r8) SF_S(rcall sf_rq32)
+                         SF_S(movw r14, r2) SF_S(movw r16, r4) SF_S(rcall sf_rq32))
         SF_S(subi r19, 4) SF_S(rjmp .Li16_g4)
-        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brsh 2f) SF_S(rjmp .Li16_g1) "2:\n\t" SF_S(movw r26, r20)
-        SF_CLR4(r2, r3, r4, r5) SF_CLR4(r6, r7, r8, r9)
-        "1:\n\t" SF_LD16 SF_MAC16(r2, r3, r4, r5) SF_MAC16(r6, r7, r8, r9) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_ST4(r2, r3, r4, r5) SF_ST4(r6, r7, r8, r9) SF_S(subi r19, 2)
-        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(brne 2f) SF_S(rjmp .Li16_done) "2:\n\t" SF_S(movw r26, r20) SF_CLR4(r2, r3, r4, r5)
-        "1:\n\t" SF_LD16 SF_MAC16(r2, r3, r4, r5) SF_S(cp r26, r18) SF_S(brne 1b) SF_ST4(r2, r3, r4, r5)
+        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_S(movw r26, r20)
+        SF_INIT4(r14, r15, r16, r17) SF_INIT4(r10, r11, r12, r13)
+        "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32))
+        SF_S(subi r19, 2)
+        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16_done) SF_S(movw r26, r20) SF_INIT4(r14, r15, r16, r17)
+        "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_I16(SF_S(rcall sf_rq32))
         ".Li16_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_dots_i16, .-sf_dots_i16\n\t"
+        ".size sf_layer_i16, .-sf_layer_i16\n\t"
         ".text\n");
 
-/* The requantisation of a uint8-output (ReLU) layer, in assembly: per row v = acc + bias + neg_off
- * (int32), y = 0 if v < 0, else min(floor(v / 2^s), 255): the shift's byte part (s bits 4, 3)
- * selects bytes, its bit part is a multiply by m = 2^(8 - (s & 7)) keeping the high byte (m = 0:
- * no bit shift). y r25:24, acc r23:22, rec r21:20, n r18 (>= 1), neg_off r17..r14 (read only).
- * X walks acc, Z the records, Y the outputs. */
-void sf_finish_u8(uint8_t *y, const int32_t *acc, const uint8_t *rec, uint8_t n, int32_t neg_off);
-__asm__(".section .text.sf_finish_u8,\"ax\",@progbits\n\t"
-        ".global sf_finish_u8\n\t"
-        ".type sf_finish_u8, @function\n"
-        "sf_finish_u8:\n\t"
-        SF_S(push r28) SF_S(push r29) SF_S(movw r28, r24) SF_S(movw r26, r22) SF_S(movw r30, r20)
-        "1:\n\t"
-        SF_S(ld r19, X+) SF_S(ld r20, X+) SF_S(ld r21, X+) SF_S(ld r22, X+)
-        SF_S(lpm r23, Z+) SF_S(add r19, r23) SF_S(lpm r23, Z+) SF_S(adc r20, r23)
-        SF_S(lpm r23, Z+) SF_S(adc r21, r23) SF_S(lpm r23, Z+) SF_S(adc r22, r23)
-        SF_S(add r19, r14) SF_S(adc r20, r15) SF_S(adc r21, r16) SF_S(adc r22, r17)
-        SF_S(lpm r24, Z+) SF_S(lpm r25, Z+)
-        SF_S(sbrc r22, 7) SF_S(rjmp .Lfin_zero)
-        SF_S(sbrc r24, 4) SF_S(rjmp .Lfin_q23)
-        SF_S(sbrc r24, 3) SF_S(rjmp .Lfin_q1)
-        SF_S(mov r23, r21) SF_S(or r23, r22) SF_S(brne .Lfin_sat) SF_S(rjmp .Lfin_bits) /* q = 0: u = r20:r19 */
-        ".Lfin_q1:\n\t" SF_S(tst r22) SF_S(brne .Lfin_sat) SF_S(mov r19, r20) SF_S(mov r20, r21) SF_S(rjmp .Lfin_bits)
-        ".Lfin_q23:\n\t" SF_S(sbrc r24, 3) SF_S(rjmp .Lfin_q3)
-        SF_S(mov r19, r21) SF_S(mov r20, r22) SF_S(rjmp .Lfin_bits) /* q = 2 */
-        ".Lfin_q3:\n\t" SF_S(mov r19, r22) SF_S(clr r20)
-        ".Lfin_bits:\n\t" SF_S(tst r25) SF_S(breq .Lfin_nomul)
-        SF_S(mul r20, r25) SF_S(tst r1) SF_S(brne .Lfin_sat) SF_S(mov r23, r0)
-        SF_S(mul r19, r25) SF_S(add r23, r1) SF_S(brcs .Lfin_sat) SF_S(st Y+, r23) SF_S(rjmp .Lfin_next)
-        ".Lfin_nomul:\n\t" SF_S(tst r20) SF_S(brne .Lfin_sat) SF_S(st Y+, r19) SF_S(rjmp .Lfin_next)
-        ".Lfin_sat:\n\t" SF_S(ldi r23, 255) SF_S(st Y+, r23) SF_S(rjmp .Lfin_next)
-        ".Lfin_zero:\n\t" SF_S(clr r23) SF_S(st Y+, r23)
-        ".Lfin_next:\n\t" SF_S(dec r18) SF_S(breq 2f) SF_S(rjmp 1b) "2:\n\t"
-        SF_S(clr r1) SF_S(pop r29) SF_S(pop r28) SF_S(ret)
-        ".size sf_finish_u8, .-sf_finish_u8\n\t"
-        ".text\n");
-
-/* The same for the int16 (PWM) output layer, y = clamp(floor(v / 2^s), -255, 255): after the
- * byte selection the bytes above must be the sign extension of the 16-bit u (else saturate by
- * the sign of v); floor(u / 2^r) = P1 + hi(P0) with P1 = u_hi * m (signed, MULSU), P0 = u_lo * m. */
-void sf_finish_i16(int16_t *y, const int32_t *acc, const uint8_t *rec, uint8_t n, int32_t neg_off);
-#define SF_SEXT_R25(hi) SF_S(mov r25, hi) SF_S(lsl r25) SF_S(sbc r25, r25) /* r25 = hi < 0 ? 0xFF : 0 */
-__asm__(".section .text.sf_finish_i16,\"ax\",@progbits\n\t"
-        ".global sf_finish_i16\n\t"
-        ".type sf_finish_i16, @function\n"
-        "sf_finish_i16:\n\t"
-        SF_S(push r28) SF_S(push r29) SF_S(movw r28, r24) SF_S(movw r26, r22) SF_S(movw r30, r20)
-        "1:\n\t"
-        SF_S(ld r19, X+) SF_S(ld r20, X+) SF_S(ld r21, X+) SF_S(ld r22, X+)
-        SF_S(lpm r23, Z+) SF_S(add r19, r23) SF_S(lpm r23, Z+) SF_S(adc r20, r23)
-        SF_S(lpm r23, Z+) SF_S(adc r21, r23) SF_S(lpm r23, Z+) SF_S(adc r22, r23)
-        SF_S(add r19, r14) SF_S(adc r20, r15) SF_S(adc r21, r16) SF_S(adc r22, r17)
-        SF_S(lpm r24, Z+) SF_S(lpm r23, Z+)
-        SF_S(sbrc r24, 4) SF_S(rjmp .Lfi_q23)
-        SF_S(sbrc r24, 3) SF_S(rjmp .Lfi_q1)
-        SF_SEXT_R25(r20) SF_S(cp r21, r25) SF_S(brne .Lfi_sat) SF_S(cp r22, r25) SF_S(brne .Lfi_sat)
-        SF_S(rjmp .Lfi_bits) /* q = 0: u = r20:r19 */
-        ".Lfi_q1:\n\t" SF_SEXT_R25(r21) SF_S(cp r22, r25) SF_S(brne .Lfi_sat)
-        SF_S(mov r19, r20) SF_S(mov r20, r21) SF_S(rjmp .Lfi_bits)
-        ".Lfi_q23:\n\t" SF_S(sbrc r24, 3) SF_S(rjmp .Lfi_q3)
-        SF_S(mov r19, r21) SF_S(mov r20, r22) SF_S(rjmp .Lfi_bits) /* q = 2 */
-        ".Lfi_q3:\n\t" SF_S(mov r19, r22) SF_SEXT_R25(r22) SF_S(mov r20, r25)
-        ".Lfi_bits:\n\t" SF_S(tst r23) SF_S(brne 2f) SF_S(mov r24, r19) SF_S(mov r25, r20) SF_S(rjmp .Lfi_clamp)
-        "2:\n\t" SF_S(mulsu r20, r23) SF_S(movw r24, r0) SF_S(mul r19, r23) SF_S(add r24, r1) SF_S(brcc .Lfi_clamp)
-        SF_S(inc r25)
-        ".Lfi_clamp:\n\t" /* r25:r24 signed: keep -255..255, else saturate */
-        SF_S(tst r25) SF_S(breq .Lfi_store) SF_S(cpi r25, 0xFF) SF_S(brne .Lfi_sat2) SF_S(tst r24)
-        SF_S(brne .Lfi_store) SF_S(ldi r24, 1) SF_S(rjmp .Lfi_store) /* -256 -> -255 */
-        ".Lfi_sat2:\n\t" SF_S(mov r22, r25) /* saturate by the sign of the result */
-        ".Lfi_sat:\n\t" SF_S(ldi r24, 255) SF_S(clr r25) SF_S(sbrs r22, 7) SF_S(rjmp .Lfi_store)
-        SF_S(ldi r24, 1) SF_S(ldi r25, 0xFF)
-        ".Lfi_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r25)
-        SF_S(dec r18) SF_S(breq 3f) SF_S(rjmp 1b) "3:\n\t"
-        SF_S(clr r1) SF_S(pop r29) SF_S(pop r28) SF_S(ret)
-        ".size sf_finish_i16, .-sf_finish_i16\n\t"
-        ".text\n");
-
-#define dots_u8 sf_dots_u8
-#define dots_i16 sf_dots_i16
 #else
 /* The portable path: the same integers, the same flash layout. */
 static void dots_u8(int32_t *acc, const uint8_t *wu, const uint8_t *x, uint8_t n, uint8_t n_out)
@@ -233,7 +260,6 @@ static void dots_i16(int32_t *acc, const uint8_t *wu, const int16_t *x, uint8_t 
         left = (uint8_t)(left - g);
     }
 }
-#endif
 
 static int32_t sum_u8(const uint8_t *x, uint8_t n)
 {
@@ -253,20 +279,16 @@ static int32_t sum_i16(const int16_t *x, uint8_t n)
     return s;
 }
 
-#ifndef __AVR__
 static int32_t rec_bias(const uint8_t *r)
 {
     return (int32_t)((uint32_t)SF_READ_U8(r) | (uint32_t)SF_READ_U8(r + 1) << 8 | (uint32_t)SF_READ_U8(r + 2) << 16 |
                      (uint32_t)SF_READ_U8(r + 3) << 24);
 }
-#endif
 
-/* One layer: the dot products of all rows (into acc, on the stack), then per row the bias,
- * the input-offset correction and the requantisation; one function for the four input/output
- * type pairs (code size). On the AVR the requantisation is the assembly above, for the bounds
- * the exporter emits (ReLU [0, 255], PWM [-255, 255]; export/cgen.py refuses others); the host
- * build requantises in C to any [lo, hi]. */
-static __attribute__((noinline)) void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uint8_t out16)
+/* One layer: the dot products of all rows (into acc), then per row the bias, the input-offset
+ * correction and the requantisation to any [lo, hi]; one function for the four input/output
+ * type pairs. */
+static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uint8_t out16)
 {
     const uint8_t n_in = l->n_in, n_out = l->n_out;
     int32_t acc[SF_MLP_MAX_ROWS];
@@ -278,13 +300,6 @@ static __attribute__((noinline)) void dense(const sf_layer_t *l, const void *x, 
         off = 128 * sum_u8((const uint8_t *)x, n_in);
         dots_u8(acc, l->wu, (const uint8_t *)x, n_in, n_out);
     }
-#ifdef __AVR__
-    if (out16) {
-        sf_finish_i16((int16_t *)y, acc, l->rec, n_out, -off);
-    } else {
-        sf_finish_u8((uint8_t *)y, acc, l->rec, n_out, -off);
-    }
-#else
     const uint8_t *r = l->rec;
     for (uint8_t k = 0; k < n_out; k++) {
         int16_t v = sf_requant(acc[k] + (rec_bias(r) - off), SF_READ_U8(r + 4), l->lo, l->hi);
@@ -295,10 +310,20 @@ static __attribute__((noinline)) void dense(const sf_layer_t *l, const void *x, 
         }
         r += SF_MLP_REC;
     }
-#endif
 }
+#endif
 
-void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dense(l, x, y, 1, 0); }
-void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 1); }
-void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { dense(l, x, y, 0, 0); }
-void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { dense(l, x, y, 0, 1); }
+/* On the AVR the bounds are the ones the exporter emits (ReLU [0, 255], PWM [-255, 255];
+ * export/cgen.py refuses others); the host build requantises to any [lo, hi]. */
+#ifdef __AVR__
+#define SF_DENSE(l, x, y, in16, out16)                                                                           \
+    ((in16) ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))         \
+            : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
+#else
+#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16), (out16))
+#endif
+
+void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 1, 0); }
+void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 1, 1); }
+void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { SF_DENSE(l, x, y, 0, 0); }
+void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { SF_DENSE(l, x, y, 0, 1); }

@@ -4,7 +4,8 @@
  * actor digest: fc6aeeacd4c84b54f5709af79b65b182acd8a6ce775d7fd2aa0de0acb6c2316b
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
  * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:
- * -32768 * sum(w + 128) folded in), shift, multiplier;
+ * -32768 * sum(w + 128) folded in; later layers: a row saturated for every input moved
+ * to the nearest bias that still is), shift, multiplier;
  * uint8 activations,
  * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.
  * flash (model data): 926 B; SRAM (inference buffers): 60 B */
@@ -21,7 +22,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0xF6CC6441UL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0x4B96B8B9UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 926u
 
 /* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
@@ -73,7 +74,7 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
 };
 
 static SF_MODEL_CONST uint8_t sf_r0[96] SF_PROGMEM = {
-    118, 16, 71, 253, 8, 0, 72, 153, 254, 252, 10, 64,
+    118, 16, 71, 253, 8, 1, 72, 153, 254, 252, 10, 64,
     161, 140, 238, 252, 11, 32, 124, 1, 176, 252, 12, 16,
     61, 49, 85, 252, 13, 8, 142, 137, 246, 252, 11, 32,
     34, 82, 171, 252, 12, 16, 249, 230, 4, 253, 10, 64,
@@ -105,7 +106,7 @@ static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
 static SF_MODEL_CONST uint8_t sf_r1[96] SF_PROGMEM = {
     200, 0, 0, 0, 1, 128, 2, 253, 255, 255, 5, 8,
     136, 8, 0, 0, 5, 8, 251, 11, 0, 0, 6, 4,
-    46, 0, 0, 0, 8, 0, 202, 10, 0, 0, 8, 0,
+    46, 0, 0, 0, 8, 1, 202, 10, 0, 0, 8, 1,
     136, 8, 0, 0, 6, 4, 67, 2, 0, 0, 3, 32,
     113, 5, 0, 0, 7, 2, 165, 241, 255, 255, 7, 2,
     135, 3, 0, 0, 5, 8, 4, 20, 0, 0, 5, 8,
