@@ -153,6 +153,43 @@ def random_model(n_in: int, hidden: tuple[int, ...], seed: int = 0) -> QuantMode
     return quantize(ActorMLP(ws, bs), spec, obs)
 
 
+def shift_sweep_model(n_in: int, out_shifts: tuple[int, int], hidden: int = 31, seed: int = 0) -> QuantModel:
+    """A hand-made integer model whose rows take every requantisation shift the kernel's paths
+    tell apart: with ``hidden`` units, 8 → hidden → hidden → 2 whose hidden rows have shifts 0, 1,
+    …, 30 (again from 0 past 31 rows), output rows ``out_shifts``; with ``hidden`` 0, one int16 →
+    PWM layer. Weights are scaled to each row's shift and biases spread over the saturation
+    points, so outputs land below, inside and above each row's range; a few first-layer rows get
+    a bias beyond 24 bits (the 32-bit accumulator's saturation)."""
+    from sonarfollow.export.quantize import MAX_SHIFT, QLayer, forward_int
+
+    rng = np.random.default_rng(seed)
+    spec = bench_spec(n_in)
+    x_max = spec.int_max()
+    sizes = [n_in] + ([hidden, hidden] if hidden else []) + [2]
+    layers = []
+    for i, (a, b) in enumerate(zip(sizes, sizes[1:])):
+        last = i == len(sizes) - 2
+        s = np.asarray(out_shifts if last else [k % (MAX_SHIFT + 1) for k in range(b)], dtype=np.int64)
+        in_max = x_max if i == 0 else np.full(a, 255)
+        # w·x spread over about 300 · 2^s (capped by int8), the bias centring it on the row's range
+        x_typ = spec.random_ints(256, seed) if i == 0 else rng.integers(0, 256, (256, a))
+        w_cap = np.clip(np.ldexp(600.0, s) / in_max.sum(), 0.6, 127)
+        w = np.rint(rng.uniform(-1, 1, (b, a)) * w_cap[:, None]).astype(np.int64)
+        lo, hi = (-255, 255) if last else (0, 255)
+        centre = (x_typ @ w.T).mean(axis=0)
+        bias = np.rint(rng.uniform(lo - 40, hi + 40, b) * np.ldexp(1.0, s) - centre).astype(np.int64)
+        limit = 2**30 if i == 0 else 2**23 - 1 - 255 * np.abs(w).sum(axis=1)
+        bias = np.clip(bias, -limit, limit)
+        if i == 0:
+            big = rng.choice(b, min(4, b), replace=False)
+            bias[big] = rng.choice([-1, 1], len(big)) * 2**26
+        layers.append(QLayer(w.astype(np.int8), bias.astype(np.int32), s.astype(np.uint8), lo, hi))
+    q = QuantModel(layers, spec, [], f"shift sweep {out_shifts}")
+    q.golden_in = spec.random_ints(8, seed)
+    q.golden_out = forward_int(q, q.golden_in)
+    return q
+
+
 def random_inputs(q: QuantModel, n: int, seed: int = 1) -> np.ndarray:
     """Integer inputs over the firmware's whole range of every feature."""
     return q.inputs.random_ints(n, seed)

@@ -80,9 +80,9 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, bounds: tuple[
 
     uint8 inputs (with the row's output ``bounds`` and ``shift``): the AVR accumulates in 24
     bits, so a bias so large that the row is saturated for every input (v = w·x + b beyond
-    ``hi · 2^s`` or below ``(lo + 1) · 2^s`` whatever x in [0, 255]) is moved to the nearest
-    value that still saturates — the same output for every input — and every value of
-    w·x + b must then fit 24 bits (else refused)."""
+    ``hi · 2^s`` or below ``(lo + 1) · 2^s`` whatever x in [0, 255]) is replaced by the bias
+    nearest zero that still saturates it alike — the same output for every input — and every
+    value of w·x + b must then fit 24 bits (else refused)."""
     w = np.asarray(w, dtype=np.int64)
     kb = np.asarray(b, dtype=np.int64).copy()
     n = w.shape[1]
@@ -99,8 +99,10 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, bounds: tuple[
             v_min = kb + 255 * np.where(w < 0, w, 0).sum(axis=1)
             v_max = kb + 255 * np.where(w > 0, w, 0).sum(axis=1)
             top, bottom = hi * 2 ** s, (lo + 1) * 2 ** s - 1  # v >= top: always hi; v <= bottom: always lo
-            kb = np.where(v_min > top, kb - (v_min - top), kb)
-            kb = np.where(v_max < bottom, kb + (bottom - v_max), kb)
+            # any bias keeping the row there gives the same outputs: the one nearest zero
+            t_b, b_b = top - (v_min - kb), bottom - (v_max - kb)  # the least / the largest such bias
+            kb = np.where(v_min >= top, np.minimum(kb, np.maximum(t_b, 0)), kb)
+            kb = np.where(v_max <= bottom, np.maximum(kb, np.minimum(b_b, 0)), kb)
         reach = np.abs(kb) + 255 * np.abs(w).sum(axis=1)
         if np.any(reach > ACC24_MAX):
             k = int(np.argmax(reach))

@@ -96,3 +96,37 @@ def test_sanitizer_build_is_bit_exact_for_every_row_group(n_in, hidden, tmp_path
     ref = forward_int(q, x)
     np.testing.assert_array_equal(run_cli(binary, x), ref)
     assert len(np.unique(ref)) > 50
+
+
+@pytest.mark.parametrize("hidden,out_shifts", [(31, (0, 8)), (31, (17, 30)), (0, (3, 9))])
+def test_sanitizer_build_is_bit_exact_for_every_shift(hidden, out_shifts, tmp_path):
+    """The hand-made models of every requantisation shift (the AVR's paths) on the host build
+    under ASan/UBSan, 10,000 inputs."""
+    from sonarfollow.export.avrbench import random_inputs, shift_sweep_model
+
+    q = shift_sweep_model(8, out_shifts, hidden)
+    x = random_inputs(q, 10_000, seed=3)
+    x[:2] = q.inputs.extreme_ints()
+    binary = build(q, tmp_path, kind="cli", sanitize=True)
+    np.testing.assert_array_equal(run_cli(binary, x), forward_int(q, x))
+
+
+def test_a_row_saturated_for_every_input_is_stored_inside_24_bits():
+    """uint8-input layers accumulate in 24 bits on the AVR: a bias that saturates its row for
+    every input is replaced by the one nearest zero that still does (same outputs), and a row
+    whose values cannot fit is refused."""
+    from sonarfollow.export.cgen import ACC24_MAX, kernel_bias
+
+    w = np.array([[3, -2, 1], [3, -2, 1], [3, -2, 1], [100, 100, 100]])
+    b = np.array([-(2**28), 2**28, 5, 2**23])
+    s = np.array([4, 4, 4, 4])
+    kb = kernel_bias(w, b, False, (0, 255), s)
+    assert kb[2] == 5 and kb[0] <= 0 and 0 <= kb[1] <= 255 * 16 + 2 * 255
+    x = np.array([[a, c, d] for a in (0, 255) for c in (0, 255) for d in (0, 255)])
+    for k in range(4):
+        before = np.clip((x @ w[k] + b[k]) >> s[k], 0, 255)
+        after = np.clip((x @ w[k] + kb[k]) >> s[k], 0, 255)
+        np.testing.assert_array_equal(before, after)
+    assert np.all(np.abs(kb) + 255 * np.abs(w).sum(axis=1) <= ACC24_MAX)
+    with pytest.raises(ValueError, match="24-bit accumulator"):
+        kernel_bias(w[:1], np.array([2**23]), False, (0, 255), np.array([20]))

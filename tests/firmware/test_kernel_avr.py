@@ -120,3 +120,22 @@ def test_watchdog_reset_without_a_bootloader_reads_the_marker(harness, tmp_path)
     run_episode(agent, env, "cruise", 4)
     agent.close()
     assert agent.boots[0].endswith(" reset=power-on") and agent.boots[1].endswith(" reset=watchdog"), agent.boots[:2]
+
+
+@pytest.mark.parametrize("hidden,out_shifts", [(31, (0, 1)), (31, (7, 8)), (31, (9, 16)), (31, (17, 30)),
+                                               (0, (0, 8)), (0, (9, 16)), (0, (17, 25))])
+def test_avr_requantisation_is_exact_for_every_shift(hidden, out_shifts, tmp_path):
+    """Rows with every shift 0..30 in the int16 (32-bit) and uint8 (24-bit) layers, ReLU and
+    PWM outputs, first-layer biases beyond 24 bits: each byte-selection and multiply path of
+    the assembly requantisation, bit for bit against the reference."""
+    from sonarfollow.export.avrbench import shift_sweep_model
+
+    q = shift_sweep_model(8, out_shifts, hidden)
+    x = random_inputs(q, 300, seed=5)
+    x[:2] = q.inputs.extreme_ints()
+    r = run_elf(build_bench(q, x, tmp_path), len(x))
+    assert r.selftest == 0
+    np.testing.assert_array_equal(r.outputs, forward_int(q, x))
+    if hidden:
+        a = np.clip((x @ q.layers[0].w.astype(np.int64).T + q.layers[0].b) >> q.layers[0].shift, 0, 255)
+        assert ((a > 0) & (a < 255)).any(axis=0).sum() > 20  # most rows inside their range sometimes
