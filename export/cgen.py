@@ -7,7 +7,7 @@ import zlib
 import numpy as np
 
 from sonarfollow.contract import PWM_MAX, render_features
-from sonarfollow.export.quantize import ACT_MAX, QuantModel
+from sonarfollow.export.quantize import ACT_MAX, QLayer, QuantModel
 
 HEADER_NAME = "sf_policy_data.h"
 
@@ -31,9 +31,9 @@ def model_regions(q: QuantModel) -> list[tuple[str, bytes]]:
     weights and the row records, then the golden inputs and outputs (int16 little-endian), then
     the layer table's dimensions (n_in, n_out, lo, hi as int16 little-endian, per layer)."""
     regions = []
-    for i, l in enumerate(q.layers):
+    for i, l in enumerate(kernel_layers(q)):
         regions.append((f"sf_w{i}", kernel_weights(l.w).astype(np.uint8).tobytes()))
-        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0, bounds=(l.lo, l.hi)).tobytes()))
+        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0).tobytes()))
     regions.append(("sf_golden_in", np.asarray(q.golden_in, dtype="<i2").tobytes()))
     regions.append(("sf_golden_out", np.asarray(q.golden_out, dtype="<i2").tobytes()))
     dims = b"".join(np.array([l.w.shape[1], l.w.shape[0]], dtype=np.uint8).tobytes()
@@ -68,21 +68,71 @@ def kernel_weights(w: np.ndarray) -> np.ndarray:
 
 
 ACC24_MAX = 2**23 - 1
-"""uint8-input layers accumulate in 24 bits on the AVR: every value a row can take must fit."""
+"""uint8-input layers accumulate in 24 bits on the AVR (and an int16-input layer does when it
+can): every value w·x + b a row can take must fit."""
 
 
-def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, bounds: tuple[int, int] | None = None,
-                shift: np.ndarray | None = None) -> np.ndarray:
+def _row_extremes(w: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the least and the largest w·x over x in [x_lo, x_hi]."""
+    w = np.asarray(w, dtype=np.int64)
+    x_lo, x_hi = np.asarray(x_lo, dtype=np.int64), np.asarray(x_hi, dtype=np.int64)
+    return np.where(w > 0, w * x_lo, w * x_hi).sum(axis=1), np.where(w > 0, w * x_hi, w * x_lo).sum(axis=1)
+
+
+def reach(w: np.ndarray, b: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> np.ndarray:
+    """Per row, the largest |w·x + b| over x in [x_lo, x_hi]."""
+    lo, hi = _row_extremes(w, x_lo, x_hi)
+    b = np.asarray(b, dtype=np.int64)
+    return np.maximum(np.abs(b + lo), np.abs(b + hi))
+
+
+def constant_rows(l: QLayer, x_lo: np.ndarray, x_hi: np.ndarray) -> QLayer:
+    """The layer with every row that saturates for all inputs in [x_lo, x_hi] (w·x + b always
+    at or beyond ``hi · 2^s``, or always at or below ``(lo + 1) · 2^s − 1``: a dead ReLU unit,
+    say) written as the constant it is: weights 0, shift 0, bias ``hi`` or ``lo``. The same
+    output for every such input, and a row the AVR's 24-bit accumulators hold."""
+    v_lo, v_hi = _row_extremes(l.w, x_lo, x_hi)
+    b = l.b.astype(np.int64)
+    s = l.shift.astype(np.int64)
+    high = b + v_lo >= l.hi * 2**s
+    low = b + v_hi <= (l.lo + 1) * 2**s - 1
+    const = high | low
+    w = np.where(const[:, None], 0, l.w).astype(np.int8)
+    return QLayer(w, np.where(high, l.hi, np.where(low, l.lo, b)).astype(np.int32),
+                  np.where(const, 0, s).astype(np.uint8), l.lo, l.hi)
+
+
+def input_range(q: QuantModel) -> tuple[np.ndarray, np.ndarray]:
+    """The first layer's inputs: every feature's least and largest firmware integer."""
+    lo, hi = q.inputs.extreme_ints()
+    return lo, hi
+
+
+def kernel_layers(q: QuantModel) -> list[QLayer]:
+    """The layers as the firmware holds them: :func:`constant_rows` over each layer's input
+    range (the contract's for the first, [0, 255] after a ReLU). Outputs equal
+    :func:`~sonarfollow.export.quantize.forward_int`'s for every input the firmware builds."""
+    out = []
+    for i, l in enumerate(q.layers):
+        n = l.w.shape[1]
+        out.append(constant_rows(l, *(input_range(q) if i == 0 else (np.zeros(n), np.full(n, ACT_MAX)))))
+    return out
+
+
+def acc24(q: QuantModel) -> bool:
+    """Whether the first (int16-input) layer runs in 24-bit accumulators on the AVR: every row's
+    w·x + b (of :func:`kernel_layers`) fits 24 bits over the whole input range — then its sums
+    are exact modulo 2^24, and so is the result."""
+    l = kernel_layers(q)[0]
+    return bool(reach(l.w, l.b, *input_range(q)).max(initial=0) <= ACC24_MAX)
+
+
+def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
     """The bias as stored: for int16 inputs the kernel offsets each input by +32768 (to multiply
     unsigned), so -32768 · sum_i (w + 128) is folded in here. Refuses a layer whose kernel
     sums could leave int32 at any step: the dot product of offset inputs (< n · 65536 · 255),
-    the input-sum correction (128 · sum x) and the folded bias.
-
-    uint8 inputs (with the row's output ``bounds`` and ``shift``): the AVR accumulates in 24
-    bits, so a bias so large that the row is saturated for every input (v = w·x + b beyond
-    ``hi · 2^s`` or below ``(lo + 1) · 2^s`` whatever x in [0, 255]) is replaced by the bias
-    nearest zero that still saturates it alike — the same output for every input — and every
-    value of w·x + b must then fit 24 bits (else refused)."""
+    the input-sum correction (128 · sum x) and the folded bias; and a uint8-input layer with a
+    row whose w·x + b can leave the AVR kernel's 24-bit accumulators."""
     w = np.asarray(w, dtype=np.int64)
     kb = np.asarray(b, dtype=np.int64).copy()
     n = w.shape[1]
@@ -90,24 +140,12 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, bounds: tuple[
         kb -= 32768 * (w + 128).sum(axis=1)
         x_max, dot_max = 32768, n * 65535 * 255
     else:
-        x_max, dot_max = 255, n * 255 * 255
-        if bounds is not None:
-            if shift is None:
-                raise ValueError("kernel_bias: the rows' shifts come with their bounds")
-            lo, hi = bounds
-            s = np.asarray(shift, dtype=np.int64)
-            v_min = kb + 255 * np.where(w < 0, w, 0).sum(axis=1)
-            v_max = kb + 255 * np.where(w > 0, w, 0).sum(axis=1)
-            top, bottom = hi * 2 ** s, (lo + 1) * 2 ** s - 1  # v >= top: always hi; v <= bottom: always lo
-            # any bias keeping the row there gives the same outputs: the one nearest zero
-            t_b, b_b = top - (v_min - kb), bottom - (v_max - kb)  # the least / the largest such bias
-            kb = np.where(v_min >= top, np.minimum(kb, np.maximum(t_b, 0)), kb)
-            kb = np.where(v_max <= bottom, np.maximum(kb, np.minimum(b_b, 0)), kb)
-        reach = np.abs(kb) + 255 * np.abs(w).sum(axis=1)
-        if np.any(reach > ACC24_MAX):
-            k = int(np.argmax(reach))
-            raise ValueError(f"row {k} of a layer of {n} uint8 inputs: its values (up to {int(reach[k])}) do not "
+        r = reach(w, kb, np.zeros(n), np.full(n, 255))
+        if np.any(r > ACC24_MAX):
+            k = int(np.argmax(r))
+            raise ValueError(f"row {k} of a layer of {n} uint8 inputs: its values (up to {int(r[k])}) do not "
                              f"fit the AVR kernel's 24-bit accumulator")
+        x_max, dot_max = 255, n * 255 * 255
     worst = np.abs(kb) + 128 * n * x_max + dot_max
     if np.any(worst > 2**31 - 1):
         raise ValueError(f"a layer of {n} inputs: the kernel's int32 sums could overflow (bound {int(worst.max())})")
@@ -128,14 +166,12 @@ def multiplier(shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
     return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
 
 
-def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
-                bounds: tuple[int, int] | None = None) -> np.ndarray:
-    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes; ``bounds`` (the
-    layer's lo, hi) lets :func:`kernel_bias` keep a uint8-input row inside 24 bits."""
+def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
+    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes."""
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
-    kb = kernel_bias(w, b, int16_inputs, bounds, s).astype("<i4")
+    kb = kernel_bias(w, b, int16_inputs).astype("<i4")
     rec = np.zeros((len(kb), REC_BYTES), dtype=np.uint8)
     rec[:, :4] = kb.view(np.uint8).reshape(-1, 4)
     rec[:, 4] = s
@@ -154,8 +190,8 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * actor digest: {q.source_digest}",
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
         " * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:",
-        " * -32768 * sum(w + 128) folded in; later layers: a row saturated for every input moved",
-        " * to the nearest bias that still is), shift, multiplier;",
+        " * -32768 * sum(w + 128) folded in), shift, multiplier; a row saturated for every input",
+        " * stored as that constant (weights 0, shift 0);",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",
         f" * flash (model data): {model_bytes(q)} B; SRAM (inference buffers): {q.sram_bytes()} B */",
@@ -190,10 +226,9 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         "",
     ]
     out.append("#ifdef SF_POLICY_DATA_IMPL\n")
-    for i, l in enumerate(q.layers):
+    for i, l in enumerate(kernel_layers(q)):
         out.append(_array("uint8_t", f"sf_w{i}", kernel_weights(l.w)))
-        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0,
-                                                            bounds=(l.lo, l.hi)), per_line=12))
+        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0), per_line=12))
     for i, l in enumerate(q.layers):
         want = (-PWM_MAX, PWM_MAX) if i == n_layers - 1 else (0, ACT_MAX)
         if (l.lo, l.hi) != want:
@@ -210,14 +245,15 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
     out.append("#define SF_POLICY_LAYERS_POINT_RIGHT() (" + " && ".join(
         f"sf_layers[{i}].wu == sf_w{i} && sf_layers[{i}].rec == sf_r{i}" for i in range(n_layers)) + ")\n")
     # the forward pass: int16 in -> uint8 hidden (ping-pong buffers) -> int16 out
+    first = "sf_dense24_i16" if acc24(q) else "sf_dense_i16"  # 24- or 32-bit accumulators on the AVR
     body = ["static inline void sf_policy_forward(const int16_t *in, int16_t *out)", "{"]
     if n_layers == 1:
-        body.append("    sf_dense_i16_i16(&sf_layers[0], in, out);")
+        body.append(f"    {first}_i16(&sf_layers[0], in, out);")
     else:
         body.append("    uint8_t a[SF_POLICY_MAX_HIDDEN];")
         if n_layers == 3:
             body.append("    uint8_t b[SF_POLICY_MAX_HIDDEN];")
-        body.append("    sf_dense_i16_u8(&sf_layers[0], in, a);")
+        body.append(f"    {first}_u8(&sf_layers[0], in, a);")
         if n_layers == 3:
             body.append("    sf_dense_u8_u8(&sf_layers[1], a, b);")
             body.append("    sf_dense_u8_i16(&sf_layers[2], b, out);")

@@ -111,22 +111,41 @@ def test_sanitizer_build_is_bit_exact_for_every_shift(hidden, out_shifts, tmp_pa
     np.testing.assert_array_equal(run_cli(binary, x), forward_int(q, x))
 
 
-def test_a_row_saturated_for_every_input_is_stored_inside_24_bits():
-    """uint8-input layers accumulate in 24 bits on the AVR: a bias that saturates its row for
-    every input is replaced by the one nearest zero that still does (same outputs), and a row
-    whose values cannot fit is refused."""
-    from sonarfollow.export.cgen import ACC24_MAX, kernel_bias
+def test_a_row_saturated_for_every_input_is_stored_as_its_constant():
+    """A row that saturates for every input (a dead ReLU unit, or one always at 255) is stored
+    with weights 0, shift 0 and its constant as bias: the same outputs for every input in range,
+    and inside the AVR's 24-bit accumulators; a live row is kept as it is."""
+    from sonarfollow.export.cgen import constant_rows, reach
+    from sonarfollow.export.quantize import QLayer
 
-    w = np.array([[3, -2, 1], [3, -2, 1], [3, -2, 1], [100, 100, 100]])
-    b = np.array([-(2**28), 2**28, 5, 2**23])
-    s = np.array([4, 4, 4, 4])
-    kb = kernel_bias(w, b, False, (0, 255), s)
-    assert kb[2] == 5 and kb[0] <= 0 and 0 <= kb[1] <= 255 * 16 + 2 * 255
-    x = np.array([[a, c, d] for a in (0, 255) for c in (0, 255) for d in (0, 255)])
-    for k in range(4):
-        before = np.clip((x @ w[k] + b[k]) >> s[k], 0, 255)
-        after = np.clip((x @ w[k] + kb[k]) >> s[k], 0, 255)
-        np.testing.assert_array_equal(before, after)
-    assert np.all(np.abs(kb) + 255 * np.abs(w).sum(axis=1) <= ACC24_MAX)
+    w = np.array([[3, -2, 1], [3, -2, 1], [3, -2, 1], [100, 100, 100]], dtype=np.int8)
+    l = QLayer(w, np.array([-(2**28), 2**28, 5, -4000], dtype=np.int32), np.array([4, 4, 4, 4], dtype=np.uint8), 0, 255)
+    c = constant_rows(l, np.zeros(3), np.full(3, 255))
+    assert c.w[:2].tolist() == [[0, 0, 0]] * 2 and c.b[:2].tolist() == [0, 255] and c.shift[:2].tolist() == [0, 0]
+    np.testing.assert_array_equal(c.w[2:], w[2:])
+    assert c.b[2:].tolist() == [5, -4000] and c.shift[2:].tolist() == [4, 4]
+    x = np.array([[a, b, d] for a in range(0, 256, 15) for b in range(0, 256, 15) for d in (0, 1, 128, 255)])
+    def out(q):
+        return np.clip((x @ q.w.astype(np.int64).T + q.b) >> q.shift.astype(np.int64), 0, 255)
+
+    np.testing.assert_array_equal(out(l), out(c))
+    assert reach(c.w, c.b, np.zeros(3), np.full(3, 255)).max() < 2**23
+
+
+def test_uint8_layer_rows_that_cannot_fit_24_bits_are_refused():
+    from sonarfollow.export.cgen import kernel_bias
+
     with pytest.raises(ValueError, match="24-bit accumulator"):
-        kernel_bias(w[:1], np.array([2**23]), False, (0, 255), np.array([20]))
+        kernel_bias(np.array([[3, -2, 1]]), np.array([2**23]), False)
+
+
+def test_first_layer_accumulators_are_24_bits_when_every_row_fits(qmodel, tmp_path):
+    """The exporter picks the 24-bit int16 kernel only for a first layer whose every row stays
+    within 24 bits over the whole input range (the shift-sweep model's wide rows do not)."""
+    from sonarfollow.export.avrbench import shift_sweep_model
+    from sonarfollow.export.cgen import acc24, render_header
+
+    wide = shift_sweep_model(8, (0, 1))
+    assert acc24(qmodel) and not acc24(wide)
+    assert "sf_dense24_i16_u8(&sf_layers[0]" in render_header(qmodel, "t", "0", "m")
+    assert "sf_dense_i16_u8(&sf_layers[0]" in render_header(wide, "t", "0", "m")

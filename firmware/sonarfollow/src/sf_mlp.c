@@ -52,6 +52,8 @@ void sf_layer_u8(void *y, const uint8_t *w, const uint8_t *x, uint8_t n_in, uint
                  uint8_t out16);
 void sf_layer_i16(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
                   uint8_t out16);
+void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
+                   uint8_t out16);
 
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
@@ -178,6 +180,48 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Lu8_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
         ".size sf_layer_u8, .-sf_layer_u8\n\t"
+        ".text\n");
+
+/* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
+ * within 24 bits over the inputs' whole range (export/cgen.py: then the sums are exact modulo
+ * 2^24 and so is the result): the uint8 layer's registers, two multiplies per weight (12
+ * cycles), two inputs per iteration (r13 = n_in, bit 0 the entry). */
+#define SF_MAC16S(a, b, c)                                                                                       \
+    SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
+    SF_S(add b, r0) SF_S(adc c, r1)
+__asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
+        ".global sf_layer_i16s\n\t"
+        ".type sf_layer_i16s, @function\n"
+        "sf_layer_i16s:\n\t" SF_PUSH_ALL
+        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(movw r30, r22) SF_S(clr r25) SF_S(mov r13, r18)
+        /* -128 * sum x (x signed), modulo 2^24 */
+        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
+        SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
+        SF_S(clr r0) SF_S(lsr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r23:r22:r0 (mod 2^24) */
+        SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23)
+        SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3)
+        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
+        ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12) SF_INIT3(r4, r5, r11) SF_INIT3(r2, r3, r10)
+        SF_S(sbrc r13, 0) SF_S(rjmp 3f)
+        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
+        "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
+        SF_S(cp r26, r18) SF_S(breq 4f) SF_S(rjmp 1b) "4:\n\t"
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
+                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
+                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
+        SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
+        ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_S(movw r26, r20)
+        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12)
+        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_S(subi r19, 2)
+        ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_GROUP_END_U8(SF_S(rcall sf_rq24))
+        ".Li16s_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
+        ".size sf_layer_i16s, .-sf_layer_i16s\n\t"
         ".text\n");
 
 /* int16 inputs: V = r14..r17 row 0, r10..r13 row 1, r6..r9 row 2, r2..r5 row 3; the record
@@ -317,13 +361,16 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
  * export/cgen.py refuses others); the host build requantises to any [lo, hi]. */
 #ifdef __AVR__
 #define SF_DENSE(l, x, y, in16, out16)                                                                           \
-    ((in16) ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))         \
-            : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
+    ((in16) == 2   ? sf_layer_i16s((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)) \
+     : (in16) == 1 ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))  \
+                   : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
 #else
-#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16), (out16))
+#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16) != 0, (out16))
 #endif
 
 void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 1, 0); }
 void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 1, 1); }
+void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 2, 0); }
+void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 2, 1); }
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { SF_DENSE(l, x, y, 0, 0); }
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { SF_DENSE(l, x, y, 0, 1); }

@@ -39,6 +39,10 @@ typedef struct {
 } sf_layer_t;
 
 void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y);
+/* int16 inputs in 24-bit accumulators (faster on the AVR): only for a layer whose every row's
+ * w.x + b fits 24 bits over the inputs' whole range (the exporter checks and picks these). */
+void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y);
+void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y);
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y);

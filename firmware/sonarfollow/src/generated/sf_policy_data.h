@@ -4,8 +4,8 @@
  * actor digest: fc6aeeacd4c84b54f5709af79b65b182acd8a6ce775d7fd2aa0de0acb6c2316b
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
  * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:
- * -32768 * sum(w + 128) folded in; later layers: a row saturated for every input moved
- * to the nearest bias that still is), shift, multiplier;
+ * -32768 * sum(w + 128) folded in), shift, multiplier; a row saturated for every input
+ * stored as that constant (weights 0, shift 0);
  * uint8 activations,
  * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.
  * flash (model data): 926 B; SRAM (inference buffers): 60 B */
@@ -22,7 +22,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0x4B96B8B9UL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0x6CC07AC4UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 926u
 
 /* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
@@ -68,9 +68,9 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
     122, 60, 193, 121, 149, 174, 112, 130, 114, 114, 115, 121, 131, 128, 103, 126,
     126, 128, 131, 126, 160, 116, 111, 119, 138, 129, 135, 144, 137, 128, 126, 134,
     98, 121, 103, 174, 200, 65, 107, 41, 129, 33, 197, 151, 220, 169, 163, 135,
-    104, 255, 137, 155, 225, 1, 115, 124, 165, 1, 109, 128, 132, 1, 137, 128,
-    129, 1, 124, 128, 131, 1, 111, 128, 156, 1, 197, 128, 62, 255, 177, 128,
-    211, 255, 103, 95, 173, 255, 95, 129, 24, 255, 178, 193, 116, 1, 138, 29,
+    104, 128, 137, 155, 225, 128, 115, 124, 165, 128, 109, 128, 132, 128, 137, 128,
+    129, 128, 124, 128, 131, 128, 111, 128, 156, 128, 197, 128, 62, 128, 177, 128,
+    211, 128, 103, 95, 173, 128, 95, 129, 24, 128, 178, 193, 116, 128, 138, 29,
 };
 
 static SF_MODEL_CONST uint8_t sf_r0[96] SF_PROGMEM = {
@@ -80,7 +80,7 @@ static SF_MODEL_CONST uint8_t sf_r0[96] SF_PROGMEM = {
     34, 82, 171, 252, 12, 16, 249, 230, 4, 253, 10, 64,
     20, 242, 159, 252, 12, 16, 163, 191, 86, 253, 10, 64,
     206, 151, 225, 252, 11, 32, 221, 10, 7, 253, 11, 32,
-    54, 110, 207, 252, 12, 16, 180, 26, 88, 252, 0, 0,
+    54, 110, 207, 252, 12, 16, 0, 0, 0, 253, 0, 0,
     222, 183, 217, 252, 12, 16, 150, 179, 21, 253, 10, 64,
 };
 
@@ -150,7 +150,7 @@ static inline void sf_policy_forward(const int16_t *in, int16_t *out)
 {
     uint8_t a[SF_POLICY_MAX_HIDDEN];
     uint8_t b[SF_POLICY_MAX_HIDDEN];
-    sf_dense_i16_u8(&sf_layers[0], in, a);
+    sf_dense24_i16_u8(&sf_layers[0], in, a);
     sf_dense_u8_u8(&sf_layers[1], a, b);
     sf_dense_u8_i16(&sf_layers[2], b, out);
 }
