@@ -210,6 +210,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"#define SF_POLICY_N_GOLDEN {len(q.golden_in)}",
         f"#define SF_POLICY_CRC32 0x{model_crc32(q):08X}UL /* over every model byte, see sf_policy.c */",
         f"#define SF_POLICY_MODEL_BYTES {model_bytes(q)}u",
+        f"#define SF_POLICY_ACC24 {int(acc24(q))} /* the first layer in 24-bit accumulators on the AVR */",
         "",
         "/* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */",
         *render_features(q.inputs),

@@ -63,7 +63,11 @@ int main(void)
         }
         TCNT1 = 0;
         t0 = TCNT1;
+#if SF_POLICY_ACC24
+        sf_dense24_i16_u8(&sf_layers[0], in, a);
+#else
         sf_dense_i16_u8(&sf_layers[0], in, a);
+#endif
         t[0] = (uint16_t)(TCNT1 - t0 - overhead);
         TCNT1 = 0;
         t0 = TCNT1;

@@ -75,6 +75,9 @@ void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, ui
 /* an accumulator started from the layer's input-sum correction */
 #define SF_INIT3(a, b, c) SF_S(lds a, sf_mlp_off) SF_S(lds b, sf_mlp_off + 1) SF_S(lds c, sf_mlp_off + 2)
 #define SF_INIT4(a, b, c, d) SF_INIT3(a, b, c) SF_S(lds d, sf_mlp_off + 3)
+/* the group's other accumulators: copies of V's start (lo pairs even-aligned) */
+#define SF_COPY3(a, c) SF_S(movw a, r14) SF_S(mov c, r16)
+#define SF_COPY4(a, c) SF_S(movw a, r14) SF_S(movw c, r16)
 
 /* The requantisation of one row, shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
  * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
@@ -85,6 +88,7 @@ void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, ui
 __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".local sf_mlp_off\n"
         "sf_mlp_off: .skip 4\n\t"
+        ".section .bss.sf_mlp_rec,\"aw\",@nobits\n\t"
         ".local sf_mlp_rec\n"
         "sf_mlp_rec: .skip 2\n\t"
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
@@ -128,6 +132,10 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lp_sat:\n\t" SF_S(sbrc r22, 7) SF_S(rjmp 3f) SF_S(ldi r24, 255) SF_S(clr r22) SF_S(rjmp .Lp_store)
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
+        ".text\n");
+
+/* its 32-bit entry, in a section of its own: linked only with the 32-bit int16 layer */
+__asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
         "sf_rq32:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
         SF_S(lpm r22, Z+) SF_S(adc r16, r22) SF_S(lpm r22, Z+) SF_S(adc r17, r22)
@@ -159,7 +167,7 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
         SF_S(add r18, r20)
         ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_S(movw r26, r20)
-        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12) SF_INIT3(r4, r5, r11) SF_INIT3(r2, r3, r10)
+        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
@@ -169,7 +177,7 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
                         SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
         ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_S(movw r26, r20)
-        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12)
+        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
@@ -203,7 +211,7 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3)
         SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
         ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_S(movw r26, r20)
-        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12) SF_INIT3(r4, r5, r11) SF_INIT3(r2, r3, r10)
+        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
@@ -213,7 +221,7 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
                         SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
         ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_S(movw r26, r20)
-        SF_INIT3(r14, r15, r16) SF_INIT3(r6, r7, r12)
+        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
         SF_S(subi r19, 2)
@@ -246,7 +254,7 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3) SF_S(sts sf_mlp_off + 3, r4)
         SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
         ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_S(movw r26, r20)
-        SF_INIT4(r14, r15, r16, r17) SF_INIT4(r10, r11, r12, r13) SF_INIT4(r6, r7, r8, r9) SF_INIT4(r2, r3, r4, r5)
+        SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12) SF_COPY4(r6, r8) SF_COPY4(r2, r4)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_MAC16(r6, r7, r8, r9)
         SF_MAC16(r2, r3, r4, r5) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32)
@@ -254,7 +262,7 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
                          SF_S(movw r14, r2) SF_S(movw r16, r4) SF_S(rcall sf_rq32))
         SF_S(subi r19, 4) SF_S(rjmp .Li16_g4)
         ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_S(movw r26, r20)
-        SF_INIT4(r14, r15, r16, r17) SF_INIT4(r10, r11, r12, r13)
+        SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32))
         SF_S(subi r19, 2)
