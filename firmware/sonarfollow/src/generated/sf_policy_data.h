@@ -24,6 +24,7 @@
 #define SF_POLICY_N_GOLDEN 8
 #define SF_POLICY_CRC32 0x6CC07AC4UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 926u
+#define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
 /* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
 #define SF_OBS_N 12
