@@ -218,10 +218,19 @@ def load_header_model(header: str | Path):
         for g in group_sizes(n_out):
             w[r:r + g] = wu[k:k + n_in * g].reshape(n_in, g).T - 128
             r, k = r + g, k + n_in * g
-        rec = _c_array(text, f"sf_r{i}").astype(np.uint8).reshape(n_out, 6)
-        kb = rec[:, :4].copy().view("<i4").reshape(-1).astype(np.int64)
+        rec = _c_array(text, f"sf_r{i}").astype(np.uint8)
+        n_rec = len(rec) // max(n_out, 1)  # 5: a 24-bit layer (the bias's low 3 bytes), 6: 32-bit
+        if n_rec not in (5, 6) or len(rec) != n_rec * n_out:
+            raise TelemetryError(f"{path}: sf_r{i} has {len(rec)} bytes, not 5 or 6 per row of {n_out}")
+        rec = rec.reshape(n_out, n_rec)
+        kb = np.zeros((n_out, 4), np.uint8)
+        kb[:, :n_rec - 2] = rec[:, :n_rec - 2]
+        kb = kb.view("<i4").reshape(-1).astype(np.int64)
         b = kb + 32768 * (w + 128).sum(axis=1) if i == "0" else kb
-        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), rec[:, 4].astype(np.uint8), int(lo), int(hi)))
+        if n_rec == 5:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
+            b = ((b & 0xFFFFFF) ^ 0x800000) - 0x800000
+        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), rec[:, n_rec - 2].astype(np.uint8),
+                             int(lo), int(hi)))
     n_golden = int(_c_define(text, "SF_POLICY_N_GOLDEN"))
     q = QuantModel(layers, spec, [], _c_define(text, "SF_POLICY_SHA256").strip('"'),
                    _c_array(text, "sf_golden_in").reshape(n_golden, -1),

@@ -153,13 +153,15 @@ def random_model(n_in: int, hidden: tuple[int, ...], seed: int = 0) -> QuantMode
     return quantize(ActorMLP(ws, bs), spec, obs)
 
 
-def shift_sweep_model(n_in: int, out_shifts: tuple[int, int], hidden: int = 31, seed: int = 0) -> QuantModel:
+def shift_sweep_model(n_in: int, out_shifts: tuple[int, int], hidden: int = 31, seed: int = 0,
+                      narrow: bool = False) -> QuantModel:
     """A hand-made integer model whose rows take every requantisation shift the kernel's paths
     tell apart: with ``hidden`` units, 8 → hidden → hidden → 2 whose hidden rows have shifts 0, 1,
     …, 30 (again from 0 past 31 rows), output rows ``out_shifts``; with ``hidden`` 0, one int16 →
     PWM layer. Weights are scaled to each row's shift and biases spread over the saturation
     points, so outputs land below, inside and above each row's range; a few first-layer rows get
-    a bias beyond 24 bits (the 32-bit accumulator's saturation)."""
+    a bias beyond 24 bits (the 32-bit accumulator's saturation) — or, ``narrow``, every
+    first-layer row stays within 24 bits (the exporter then picks the 24-bit int16 kernel)."""
     from sonarfollow.export.quantize import MAX_SHIFT, QLayer, forward_int
 
     rng = np.random.default_rng(seed)
@@ -173,14 +175,14 @@ def shift_sweep_model(n_in: int, out_shifts: tuple[int, int], hidden: int = 31, 
         in_max = x_max if i == 0 else np.full(a, 255)
         # w·x spread over about 300 · 2^s (capped by int8), the bias centring it on the row's range
         x_typ = spec.random_ints(256, seed) if i == 0 else rng.integers(0, 256, (256, a))
-        w_cap = np.clip(np.ldexp(600.0, s) / in_max.sum(), 0.6, 127)
+        w_cap = np.clip(np.ldexp(600.0, s) / in_max.sum(), 0.6, 2**22 / in_max.sum() if narrow and i == 0 else 127)
         w = np.rint(rng.uniform(-1, 1, (b, a)) * w_cap[:, None]).astype(np.int64)
         lo, hi = (-255, 255) if last else (0, 255)
         centre = (x_typ @ w.T).mean(axis=0)
         bias = np.rint(rng.uniform(lo - 40, hi + 40, b) * np.ldexp(1.0, s) - centre).astype(np.int64)
-        limit = 2**30 if i == 0 else 2**23 - 1 - 255 * np.abs(w).sum(axis=1)
+        limit = 2**23 - 1 - np.abs(w) @ in_max if narrow or i > 0 else 2**30
         bias = np.clip(bias, -limit, limit)
-        if i == 0:
+        if i == 0 and not narrow:
             big = rng.choice(b, min(4, b), replace=False)
             bias[big] = rng.choice([-1, 1], len(big)) * 2**26
         layers.append(QLayer(w.astype(np.int8), bias.astype(np.int32), s.astype(np.uint8), lo, hi))

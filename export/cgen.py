@@ -31,9 +31,10 @@ def model_regions(q: QuantModel) -> list[tuple[str, bytes]]:
     weights and the row records, then the golden inputs and outputs (int16 little-endian), then
     the layer table's dimensions (n_in, n_out, lo, hi as int16 little-endian, per layer)."""
     regions = []
-    for i, l in enumerate(kernel_layers(q)):
+    layers = kernel_layers(q)
+    for i, (l, rec) in enumerate(zip(layers, layer_records(q, layers))):
         regions.append((f"sf_w{i}", kernel_weights(l.w).astype(np.uint8).tobytes()))
-        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0).tobytes()))
+        regions.append((f"sf_r{i}", rec.tobytes()))
     regions.append(("sf_golden_in", np.asarray(q.golden_in, dtype="<i2").tobytes()))
     regions.append(("sf_golden_out", np.asarray(q.golden_out, dtype="<i2").tobytes()))
     dims = b"".join(np.array([l.w.shape[1], l.w.shape[0]], dtype=np.uint8).tobytes()
@@ -152,31 +153,48 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
     return kb
 
 
-REC_BYTES = 6
-"""Per row: the kernel bias (int32, little-endian), the shift s, the multiplier m (below)."""
+REC_BYTES = {24: 5, 32: 6}
+"""Bytes per row record, by the layer's accumulator width: the kernel bias (little-endian; in
+24-bit layers its low three bytes, as the sums are exact modulo 2^24), the shift s, the
+multiplier m (:func:`multiplier`)."""
 
 
-def multiplier(shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
+def multiplier(shift: np.ndarray, acc_bits: int) -> np.ndarray:
     """The requantisation multiplier of each row's record: the AVR kernel computes floor(v / 2^s)
     as a byte selection by s (0 | 1..8 | 9..16 | 17..) and a multiply by m = 2^(8 − r),
     r = s − 8·((s − 1) // 8) in 1..8, keeping the high byte; m = 0 for s = 0 (unused). A 24-bit
-    accumulator (uint8 inputs) has floor(v / 2^s) = floor(v / 2^24) for s >= 24: m of s = 24."""
+    accumulator has floor(v / 2^s) = floor(v / 2^24) for s >= 24: m of s = 24."""
     s = np.asarray(shift, dtype=np.int64)
-    s = s if int16_inputs else np.minimum(s, 24)
+    s = np.minimum(s, 24) if acc_bits == 24 else s
     return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
 
 
-def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
-    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes."""
+def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
+                acc_bits: int | None = None) -> np.ndarray:
+    """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each), as bytes; the
+    accumulators are 24 bits for uint8 inputs, 32 for int16 inputs unless ``acc_bits`` says 24
+    (:func:`acc24`)."""
+    acc_bits = acc_bits or (32 if int16_inputs else 24)
+    if acc_bits not in REC_BYTES or (acc_bits == 32 and not int16_inputs):
+        raise ValueError(f"accumulators of {acc_bits} bits: the kernel has 24 (any layer) and 32 (int16 inputs)")
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
-    kb = kernel_bias(w, b, int16_inputs).astype("<i4")
-    rec = np.zeros((len(kb), REC_BYTES), dtype=np.uint8)
-    rec[:, :4] = kb.view(np.uint8).reshape(-1, 4)
-    rec[:, 4] = s
-    rec[:, 5] = multiplier(s, int16_inputs)
+    kb = kernel_bias(w, b, int16_inputs).astype("<i4").view(np.uint8).reshape(-1, 4)
+    n = REC_BYTES[acc_bits]
+    rec = np.zeros((len(kb), n), dtype=np.uint8)
+    rec[:, :n - 2] = kb[:, :n - 2]
+    rec[:, n - 2] = s
+    rec[:, n - 1] = multiplier(s, acc_bits)
     return rec.reshape(-1)
+
+
+def layer_records(q: QuantModel, layers: list[QLayer] | None = None) -> list[np.ndarray]:
+    """Every layer's row records as the firmware holds them (of :func:`kernel_layers`)."""
+    layers = kernel_layers(q) if layers is None else layers
+    first = 24 if acc24(q) else 32
+    return [row_records(l.w, l.b, l.shift, int16_inputs=i == 0, acc_bits=first if i == 0 else 24)
+            for i, l in enumerate(layers)]
 
 
 def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) -> str:
@@ -189,8 +207,9 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * model sha256: {model_sha256}",
         f" * actor digest: {q.source_digest}",
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
-        " * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:",
-        " * -32768 * sum(w + 128) folded in), shift, multiplier; a row saturated for every input",
+        " * of 4/2/1 interleaved by input), per row a record: the bias (first layer:",
+        " * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
+        " * shift, multiplier; a row saturated for every input",
         " * stored as that constant (weights 0, shift 0);",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",
@@ -227,9 +246,10 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         "",
     ]
     out.append("#ifdef SF_POLICY_DATA_IMPL\n")
-    for i, l in enumerate(kernel_layers(q)):
+    layers = kernel_layers(q)
+    for i, (l, rec) in enumerate(zip(layers, layer_records(q, layers))):
         out.append(_array("uint8_t", f"sf_w{i}", kernel_weights(l.w)))
-        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0), per_line=12))
+        out.append(_array("uint8_t", f"sf_r{i}", rec, per_line=2 * (len(rec) // len(l.b))))
     for i, l in enumerate(q.layers):
         want = (-PWM_MAX, PWM_MAX) if i == n_layers - 1 else (0, ACT_MAX)
         if (l.lo, l.hi) != want:

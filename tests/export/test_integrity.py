@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from sonarfollow.export.cgen import model_crc32, model_regions, render_header
+from sonarfollow.export.cgen import acc24, model_crc32, model_regions, render_header
 from sonarfollow.export.ckernel import CKernel, build
 
 
@@ -25,7 +25,8 @@ def test_crc_in_the_header_is_the_c_codes_crc(qmodel):
     rows = sum(sizes[1:])
     weights = sum(a * b for a, b in zip(sizes, sizes[1:]))
     golden = 2 * qmodel.golden_in.size + 2 * qmodel.golden_out.size
-    assert n == sum(len(d) for _, d in model_regions(qmodel)) == weights + 6 * rows + golden + 6 * len(qmodel.layers)
+    rec = 5 * rows + (0 if acc24(qmodel) else sizes[1])  # 5 bytes a row in 24 bits, 6 in a 32-bit first layer
+    assert n == sum(len(d) for _, d in model_regions(qmodel)) == weights + rec + golden + 6 * len(qmodel.layers)
 
 
 @pytest.mark.parametrize("which", ["weight", "golden"])

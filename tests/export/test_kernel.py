@@ -98,13 +98,14 @@ def test_sanitizer_build_is_bit_exact_for_every_row_group(n_in, hidden, tmp_path
     assert len(np.unique(ref)) > 50
 
 
-@pytest.mark.parametrize("hidden,out_shifts", [(31, (0, 8)), (31, (17, 30)), (0, (3, 9))])
-def test_sanitizer_build_is_bit_exact_for_every_shift(hidden, out_shifts, tmp_path):
-    """The hand-made models of every requantisation shift (the AVR's paths) on the host build
-    under ASan/UBSan, 10,000 inputs."""
+@pytest.mark.parametrize("hidden,out_shifts,narrow", [(31, (0, 8), False), (31, (17, 30), True), (0, (3, 9), False),
+                                                      (0, (26, 30), True)])
+def test_sanitizer_build_is_bit_exact_for_every_shift(hidden, out_shifts, narrow, tmp_path):
+    """The hand-made models of every requantisation shift (the AVR's paths; 32- and 24-bit
+    first layers) on the host build under ASan/UBSan, 10,000 inputs."""
     from sonarfollow.export.avrbench import random_inputs, shift_sweep_model
 
-    q = shift_sweep_model(8, out_shifts, hidden)
+    q = shift_sweep_model(8, out_shifts, hidden, narrow=narrow)
     x = random_inputs(q, 10_000, seed=3)
     x[:2] = q.inputs.extreme_ints()
     binary = build(q, tmp_path, kind="cli", sanitize=True)

@@ -122,15 +122,20 @@ def test_watchdog_reset_without_a_bootloader_reads_the_marker(harness, tmp_path)
     assert agent.boots[0].endswith(" reset=power-on") and agent.boots[1].endswith(" reset=watchdog"), agent.boots[:2]
 
 
-@pytest.mark.parametrize("hidden,out_shifts", [(31, (0, 1)), (31, (7, 8)), (31, (9, 16)), (31, (17, 30)),
-                                               (0, (0, 8)), (0, (9, 16)), (0, (17, 25))])
-def test_avr_requantisation_is_exact_for_every_shift(hidden, out_shifts, tmp_path):
-    """Rows with every shift 0..30 in the int16 (32-bit) and uint8 (24-bit) layers, ReLU and
-    PWM outputs, first-layer biases beyond 24 bits: each byte-selection and multiply path of
-    the assembly requantisation, bit for bit against the reference."""
+@pytest.mark.parametrize("hidden,out_shifts,narrow", [
+    (31, (0, 1), False), (31, (7, 8), False), (31, (9, 16), True), (31, (17, 30), True),
+    (0, (0, 8), False), (0, (9, 16), False), (0, (17, 25), False), (0, (26, 30), True)])
+def test_avr_requantisation_is_exact_for_every_shift(hidden, out_shifts, narrow, tmp_path):
+    """Rows with every shift 0..30 in the int16 layer (32-bit, or 24-bit when ``narrow``) and
+    the uint8 (24-bit) layers, ReLU and PWM outputs, first-layer biases beyond 24 bits: each
+    byte-selection and multiply path of the assembly requantisation, bit for bit against the
+    reference."""
     from sonarfollow.export.avrbench import shift_sweep_model
+    from sonarfollow.export.cgen import acc24
 
-    q = shift_sweep_model(8, out_shifts, hidden)
+    q = shift_sweep_model(8, out_shifts, hidden, narrow=narrow)
+    if narrow or hidden:  # (a lone output layer's wide rows saturate for every input: constants)
+        assert acc24(q) == narrow
     x = random_inputs(q, 300, seed=5)
     x[:2] = q.inputs.extreme_ints()
     r = run_elf(build_bench(q, x, tmp_path), len(x))

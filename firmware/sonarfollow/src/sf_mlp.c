@@ -94,7 +94,7 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
-        SF_S(lpm r22, Z+) SF_S(adc r16, r22) SF_S(adiw r30, 1) /* the bias fits 24 bits (the exporter checks) */
+        SF_S(lpm r22, Z+) SF_S(adc r16, r22) /* the bias's low 3 bytes: the sums are exact modulo 2^24 */
         SF_S(lpm r22, Z+) SF_S(lpm r23, Z+)
         ".Lrq_core:\n\t"
         SF_S(brts .Lrq_pwm)
@@ -331,18 +331,20 @@ static int32_t sum_i16(const int16_t *x, uint8_t n)
     return s;
 }
 
-static int32_t rec_bias(const uint8_t *r)
+static uint32_t rec_bias(const uint8_t *r, uint8_t bytes)
 {
-    return (int32_t)((uint32_t)SF_READ_U8(r) | (uint32_t)SF_READ_U8(r + 1) << 8 | (uint32_t)SF_READ_U8(r + 2) << 16 |
-                     (uint32_t)SF_READ_U8(r + 3) << 24);
+    uint32_t b = (uint32_t)SF_READ_U8(r) | (uint32_t)SF_READ_U8(r + 1) << 8 | (uint32_t)SF_READ_U8(r + 2) << 16;
+    return bytes == 4u ? b | (uint32_t)SF_READ_U8(r + 3) << 24 : b;
 }
 
 /* One layer: the dot products of all rows (into acc), then per row the bias, the input-offset
  * correction and the requantisation to any [lo, hi]; one function for the four input/output
- * type pairs. */
-static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uint8_t out16)
+ * type pairs. The sums are taken modulo 2^32, or 2^24 for a 24-bit layer (acc24: its records
+ * hold the bias's low 3 bytes), whose every value fits, so both give the AVR's integers. */
+static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uint8_t acc24, uint8_t out16)
 {
     const uint8_t n_in = l->n_in, n_out = l->n_out;
+    const uint8_t bias_bytes = acc24 ? 3u : 4u;
     int32_t acc[SF_MLP_MAX_ROWS];
     int32_t off;
     if (in16) {
@@ -354,13 +356,20 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
     }
     const uint8_t *r = l->rec;
     for (uint8_t k = 0; k < n_out; k++) {
-        int16_t v = sf_requant(acc[k] + (rec_bias(r) - off), SF_READ_U8(r + 4), l->lo, l->hi);
-        if (out16) {
-            ((int16_t *)y)[k] = v;
+        uint32_t u = (uint32_t)acc[k] + rec_bias(r, bias_bytes) - (uint32_t)off; /* modulo 2^32 */
+        int32_t v;
+        if (acc24) { /* sign-extend the low 24 bits */
+            v = (int32_t)((u & 0xFFFFFFu) ^ 0x800000u) - 0x800000;
         } else {
-            ((uint8_t *)y)[k] = (uint8_t)v;
+            v = (int32_t)u; /* two's complement (gcc): the exact sum, the exporter checked it fits */
         }
-        r += SF_MLP_REC;
+        int16_t t = sf_requant(v, SF_READ_U8(r + bias_bytes), l->lo, l->hi);
+        if (out16) {
+            ((int16_t *)y)[k] = t;
+        } else {
+            ((uint8_t *)y)[k] = (uint8_t)t;
+        }
+        r += bias_bytes + 2u;
     }
 }
 #endif
@@ -373,7 +382,7 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
      : (in16) == 1 ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))  \
                    : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
 #else
-#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16) != 0, (out16))
+#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16) != 0, (in16) != 1, (out16))
 #endif
 
 void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 1, 0); }

@@ -25,13 +25,17 @@ extern "C" {
 #define SF_MLP_MAX_ROWS 32
 /* Inputs a layer may have: the assembly's end test counts bytes of input in 8 bits. */
 #define SF_MLP_MAX_COLS 127
-/* Bytes per row record (bias, shift, multiplier). */
-#define SF_MLP_REC 6
+/* Bytes per row record (bias, shift, multiplier): layers in 24-bit accumulators (uint8 inputs,
+ * and sf_dense24_*) store the bias's low three bytes, the 32-bit int16 layer all four. */
+#define SF_MLP_REC24 5
+#define SF_MLP_REC32 6
 
 typedef struct {
     const uint8_t *wu;    /* flash: n_out x n_in weights, w + 128, in row groups (see above) */
-    const uint8_t *rec;   /* flash: n_out records of SF_MLP_REC bytes: the kernel bias (int32,
-                           * little-endian), the shift s, and m = 2^(8 - (s & 7)) (0 when s & 7 == 0) */
+    const uint8_t *rec;   /* flash: n_out records of SF_MLP_REC24 or SF_MLP_REC32 bytes: the kernel
+                           * bias (little-endian, 3 or 4 bytes), the shift s, and m = 2^(8 - r),
+                           * r = s - 8 * ((s - 1) / 8) in 1..8 (0 when s == 0; s >= 24 in 24 bits:
+                           * m of 24) */
     uint8_t n_in;
     uint8_t n_out;
     int16_t lo; /* saturation bounds; requires -256 <= lo and hi <= 255 (see sf_requant) */

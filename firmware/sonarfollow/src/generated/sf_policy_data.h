@@ -3,12 +3,13 @@
  * model sha256: 8381a2cdf5fbfe32d88fccccce18ccd847b8f78dbbca8470291f45451340f17d
  * actor digest: fc6aeeacd4c84b54f5709af79b65b182acd8a6ce775d7fd2aa0de0acb6c2316b
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
- * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:
- * -32768 * sum(w + 128) folded in), shift, multiplier; a row saturated for every input
+ * of 4/2/1 interleaved by input), per row a record: the bias (first layer:
+ * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),
+ * shift, multiplier; a row saturated for every input
  * stored as that constant (weights 0, shift 0);
  * uint8 activations,
  * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.
- * flash (model data): 926 B; SRAM (inference buffers): 60 B */
+ * flash (model data): 892 B; SRAM (inference buffers): 60 B */
 #ifndef SF_POLICY_DATA_H
 #define SF_POLICY_DATA_H
 
@@ -22,8 +23,8 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0x6CC07AC4UL /* over every model byte, see sf_policy.c */
-#define SF_POLICY_MODEL_BYTES 926u
+#define SF_POLICY_CRC32 0xDD56433FUL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_MODEL_BYTES 892u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
 /* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
@@ -74,15 +75,15 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
     211, 128, 103, 95, 173, 128, 95, 129, 24, 128, 178, 193, 116, 128, 138, 29,
 };
 
-static SF_MODEL_CONST uint8_t sf_r0[96] SF_PROGMEM = {
-    118, 16, 71, 253, 8, 1, 72, 153, 254, 252, 10, 64,
-    161, 140, 238, 252, 11, 32, 124, 1, 176, 252, 12, 16,
-    61, 49, 85, 252, 13, 8, 142, 137, 246, 252, 11, 32,
-    34, 82, 171, 252, 12, 16, 249, 230, 4, 253, 10, 64,
-    20, 242, 159, 252, 12, 16, 163, 191, 86, 253, 10, 64,
-    206, 151, 225, 252, 11, 32, 221, 10, 7, 253, 11, 32,
-    54, 110, 207, 252, 12, 16, 0, 0, 0, 253, 0, 0,
-    222, 183, 217, 252, 12, 16, 150, 179, 21, 253, 10, 64,
+static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
+    118, 16, 71, 8, 1, 72, 153, 254, 10, 64,
+    161, 140, 238, 11, 32, 124, 1, 176, 12, 16,
+    61, 49, 85, 13, 8, 142, 137, 246, 11, 32,
+    34, 82, 171, 12, 16, 249, 230, 4, 10, 64,
+    20, 242, 159, 12, 16, 163, 191, 86, 10, 64,
+    206, 151, 225, 11, 32, 221, 10, 7, 11, 32,
+    54, 110, 207, 12, 16, 0, 0, 0, 0, 0,
+    222, 183, 217, 12, 16, 150, 179, 21, 10, 64,
 };
 
 static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
@@ -104,15 +105,15 @@ static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
     136, 99, 142, 128, 128, 128, 128, 128, 136, 150, 138, 136, 127, 116, 103, 160,
 };
 
-static SF_MODEL_CONST uint8_t sf_r1[96] SF_PROGMEM = {
-    200, 0, 0, 0, 1, 128, 2, 253, 255, 255, 5, 8,
-    136, 8, 0, 0, 5, 8, 251, 11, 0, 0, 6, 4,
-    46, 0, 0, 0, 8, 1, 202, 10, 0, 0, 8, 1,
-    136, 8, 0, 0, 6, 4, 67, 2, 0, 0, 3, 32,
-    113, 5, 0, 0, 7, 2, 165, 241, 255, 255, 7, 2,
-    135, 3, 0, 0, 5, 8, 4, 20, 0, 0, 5, 8,
-    201, 251, 255, 255, 4, 16, 44, 11, 0, 0, 7, 2,
-    192, 1, 0, 0, 3, 32, 30, 11, 0, 0, 4, 16,
+static SF_MODEL_CONST uint8_t sf_r1[80] SF_PROGMEM = {
+    200, 0, 0, 1, 128, 2, 253, 255, 5, 8,
+    136, 8, 0, 5, 8, 251, 11, 0, 6, 4,
+    46, 0, 0, 8, 1, 202, 10, 0, 8, 1,
+    136, 8, 0, 6, 4, 67, 2, 0, 3, 32,
+    113, 5, 0, 7, 2, 165, 241, 255, 7, 2,
+    135, 3, 0, 5, 8, 4, 20, 0, 5, 8,
+    201, 251, 255, 4, 16, 44, 11, 0, 7, 2,
+    192, 1, 0, 3, 32, 30, 11, 0, 4, 16,
 };
 
 static SF_MODEL_CONST uint8_t sf_w2[32] SF_PROGMEM = {
@@ -120,8 +121,8 @@ static SF_MODEL_CONST uint8_t sf_w2[32] SF_PROGMEM = {
     146, 188, 158, 178, 182, 188, 116, 157, 185, 71, 169, 1, 169, 85, 58, 24,
 };
 
-static SF_MODEL_CONST uint8_t sf_r2[12] SF_PROGMEM = {
-    127, 16, 0, 0, 6, 4, 138, 21, 0, 0, 6, 4,
+static SF_MODEL_CONST uint8_t sf_r2[10] SF_PROGMEM = {
+    127, 16, 0, 6, 4, 138, 21, 0, 6, 4,
 };
 
 static SF_MODEL_CONST sf_layer_t sf_layers[SF_POLICY_N_LAYERS] = {
