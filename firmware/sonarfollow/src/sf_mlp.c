@@ -160,9 +160,12 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(mov r19, r16) SF_S(movw r30, r22)
         SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (24 bits) */
-        SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23)
-        "1:\n\t" SF_S(ld r0, X+) SF_S(add r22, r0) SF_S(adc r23, r25) SF_S(dec r24) SF_S(brne 1b)
-        SF_S(clr r24) SF_S(lsr r23) SF_S(ror r22) SF_S(ror r24)
+        SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23) /* two inputs an iteration */
+        SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r22, X+)
+        "2:\n\t" SF_S(lsr r24) SF_S(breq 3f)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(add r22, r0) SF_S(adc r23, r25) SF_S(ld r0, X+) SF_S(add r22, r0)
+        SF_S(adc r23, r25) SF_S(dec r24) SF_S(brne 1b)
+        "3:\n\t" SF_S(clr r24) SF_S(lsr r23) SF_S(ror r22) SF_S(ror r24)
         SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r22) SF_S(sbc r17, r23)
         SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
         SF_S(add r18, r20)
