@@ -144,3 +144,15 @@ def test_avr_requantisation_is_exact_for_every_shift(hidden, out_shifts, narrow,
     if hidden:
         a = np.clip((x @ q.layers[0].w.astype(np.int64).T + q.layers[0].b) >> q.layers[0].shift, 0, 255)
         assert ((a > 0) & (a < 255)).any(axis=0).sum() > 20  # most rows inside their range sometimes
+
+
+def test_profile_times_each_layer_of_a_three_layer_actor():
+    """``avrbench --profile``'s per-layer run: three timings, outputs checked against the
+    reference inside (it raises otherwise); two-layer actors are refused (figures only here)."""
+    from sonarfollow.export.avrbench import profile_layers
+
+    q = random_model(12, (8, 4))
+    cyc = profile_layers(q, random_inputs(q, 4))
+    assert cyc.shape == (3,) and np.all(cyc > 0)
+    with pytest.raises(ValueError, match="three-layer"):
+        profile_layers(random_model(8, (5,)), random_inputs(q, 1))
