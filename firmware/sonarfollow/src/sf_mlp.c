@@ -2,10 +2,11 @@
  *
  * The rows are computed in groups of four (then two, then one): each input is loaded once per
  * group and multiplied into four accumulators, whose weights lie next to each other in flash
- * (the exporter interleaves them), so one LPM Z+ stream walks the whole layer. On the AVR the
- * inner loops are hand-scheduled (LPM Z+, MUL, 24-bit add for uint8 inputs; two MULs into a
- * 32-bit accumulator for int16 inputs); the portable C below them computes the same integers
- * and is what the host builds run. */
+ * (the exporter interleaves them), so one LPM Z+ stream walks the whole layer. On the AVR each
+ * layer is one assembly routine: the input sum, the dot products in registers (LPM Z+, MUL,
+ * 24-bit add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and per row the
+ * requantisation straight from the accumulator; the portable C below computes the same
+ * integers and is what the host builds run. */
 #include "sf_mlp.h"
 
 #include "sf_pgm.h"

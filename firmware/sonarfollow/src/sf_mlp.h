@@ -9,7 +9,9 @@
  * computed once per layer; int16 inputs are offset to unsigned too (x + 32768, the exporter
  * folds -32768 * sum_i wu into that layer's bias). Rows are stored in groups of 4, then 2,
  * then 1, each group's weights interleaved input by input (export/cgen.py:kernel_weights).
- * Functions are named sf_dense_<input type>_<output type>; hidden activations are uint8
+ * Functions are named sf_dense_<input type>_<output type> (sf_dense24_*: int16 inputs in 24-bit
+ * accumulators, for layers the exporter checked; uint8 inputs are 24-bit always); a row record's
+ * bias is modulo 2^24 in 24-bit layers, whose every value w.x + b fits. Hidden activations are uint8
  * (ReLU). On the AVR the bounds are fixed, [0, 255] for uint8 and [-255, 255] for int16
  * outputs (the exporter emits no others); the host build honours lo/hi. */
 #ifndef SF_MLP_H
