@@ -7,7 +7,7 @@ import zlib
 import numpy as np
 
 from sonarfollow.contract import PWM_MAX, render_features
-from sonarfollow.export.quantize import ACT_MAX, QuantModel
+from sonarfollow.export.quantize import ACT_MAX, QLayer, QuantModel
 
 HEADER_NAME = "sf_policy_data.h"
 
@@ -31,9 +31,10 @@ def model_regions(q: QuantModel) -> list[tuple[str, bytes]]:
     weights and the row records, then the golden inputs and outputs (int16 little-endian), then
     the layer table's dimensions (n_in, n_out, lo, hi as int16 little-endian, per layer)."""
     regions = []
-    for i, l in enumerate(q.layers):
+    layers = kernel_layers(q)
+    for i, (l, rec) in enumerate(zip(layers, layer_records(q, layers))):
         regions.append((f"sf_w{i}", kernel_weights(l.w).astype(np.uint8).tobytes()))
-        regions.append((f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0).tobytes()))
+        regions.append((f"sf_r{i}", rec.tobytes()))
     regions.append(("sf_golden_in", np.asarray(q.golden_in, dtype="<i2").tobytes()))
     regions.append(("sf_golden_out", np.asarray(q.golden_out, dtype="<i2").tobytes()))
     dims = b"".join(np.array([l.w.shape[1], l.w.shape[0]], dtype=np.uint8).tobytes()
@@ -67,11 +68,72 @@ def kernel_weights(w: np.ndarray) -> np.ndarray:
     return np.concatenate(parts)
 
 
+ACC24_MAX = 2**23 - 1
+"""uint8-input layers accumulate in 24 bits on the AVR (and an int16-input layer does when it
+can): every value w·x + b a row can take must fit."""
+
+
+def _row_extremes(w: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row, the least and the largest w·x over x in [x_lo, x_hi]."""
+    w = np.asarray(w, dtype=np.int64)
+    x_lo, x_hi = np.asarray(x_lo, dtype=np.int64), np.asarray(x_hi, dtype=np.int64)
+    return np.where(w > 0, w * x_lo, w * x_hi).sum(axis=1), np.where(w > 0, w * x_hi, w * x_lo).sum(axis=1)
+
+
+def reach(w: np.ndarray, b: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray) -> np.ndarray:
+    """Per row, the largest |w·x + b| over x in [x_lo, x_hi]."""
+    lo, hi = _row_extremes(w, x_lo, x_hi)
+    b = np.asarray(b, dtype=np.int64)
+    return np.maximum(np.abs(b + lo), np.abs(b + hi))
+
+
+def constant_rows(l: QLayer, x_lo: np.ndarray, x_hi: np.ndarray) -> QLayer:
+    """The layer with every row that saturates for all inputs in [x_lo, x_hi] (w·x + b always
+    at or beyond ``hi · 2^s``, or always at or below ``(lo + 1) · 2^s − 1``: a dead ReLU unit,
+    say) written as the constant it is: weights 0, shift 0, bias ``hi`` or ``lo``. The same
+    output for every such input, and a row the AVR's 24-bit accumulators hold."""
+    v_lo, v_hi = _row_extremes(l.w, x_lo, x_hi)
+    b = l.b.astype(np.int64)
+    s = l.shift.astype(np.int64)
+    high = b + v_lo >= l.hi * 2**s
+    low = b + v_hi <= (l.lo + 1) * 2**s - 1
+    const = high | low
+    w = np.where(const[:, None], 0, l.w).astype(np.int8)
+    return QLayer(w, np.where(high, l.hi, np.where(low, l.lo, b)).astype(np.int32),
+                  np.where(const, 0, s).astype(np.uint8), l.lo, l.hi)
+
+
+def input_range(q: QuantModel) -> tuple[np.ndarray, np.ndarray]:
+    """The first layer's inputs: every feature's least and largest firmware integer."""
+    lo, hi = q.inputs.extreme_ints()
+    return lo, hi
+
+
+def kernel_layers(q: QuantModel) -> list[QLayer]:
+    """The layers as the firmware holds them: :func:`constant_rows` over each layer's input
+    range (the contract's for the first, [0, 255] after a ReLU). Outputs equal
+    :func:`~sonarfollow.export.quantize.forward_int`'s for every input the firmware builds."""
+    out = []
+    for i, l in enumerate(q.layers):
+        n = l.w.shape[1]
+        out.append(constant_rows(l, *(input_range(q) if i == 0 else (np.zeros(n), np.full(n, ACT_MAX)))))
+    return out
+
+
+def acc24(q: QuantModel) -> bool:
+    """Whether the first (int16-input) layer runs in 24-bit accumulators on the AVR: every row's
+    w·x + b (of :func:`kernel_layers`) fits 24 bits over the whole input range — then its sums
+    are exact modulo 2^24, and so is the result."""
+    l = kernel_layers(q)[0]
+    return bool(reach(l.w, l.b, *input_range(q)).max(initial=0) <= ACC24_MAX)
+
+
 def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
     """The bias as stored: for int16 inputs the kernel offsets each input by +32768 (to multiply
     unsigned), so -32768 · sum_i (w + 128) is folded in here. Refuses a layer whose kernel
     sums could leave int32 at any step: the dot product of offset inputs (< n · 65536 · 255),
-    the input-sum correction (128 · sum x) and the folded bias."""
+    the input-sum correction (128 · sum x) and the folded bias; and a uint8-input layer with a
+    row whose w·x + b can leave the AVR kernel's 24-bit accumulators."""
     w = np.asarray(w, dtype=np.int64)
     kb = np.asarray(b, dtype=np.int64).copy()
     n = w.shape[1]
@@ -79,6 +141,11 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
         kb -= 32768 * (w + 128).sum(axis=1)
         x_max, dot_max = 32768, n * 65535 * 255
     else:
+        r = reach(w, kb, np.zeros(n), np.full(n, 255))
+        if np.any(r > ACC24_MAX):
+            k = int(np.argmax(r))
+            raise ValueError(f"row {k} of a layer of {n} uint8 inputs: its values (up to {int(r[k])}) do not "
+                             f"fit the AVR kernel's 24-bit accumulator")
         x_max, dot_max = 255, n * 255 * 255
     worst = np.abs(kb) + 128 * n * x_max + dot_max
     if np.any(worst > 2**31 - 1):
@@ -86,22 +153,48 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
     return kb
 
 
-REC_BYTES = 6
-"""Per row: the kernel bias (int32, little-endian), the shift s, m = 2^(8 − (s & 7)) or 0."""
+REC_BYTES = {24: 5, 32: 6}
+"""Bytes per row record, by the layer's accumulator width: the kernel bias (little-endian; in
+24-bit layers its low three bytes, as the sums are exact modulo 2^24), the shift s, the
+multiplier m (:func:`multiplier`)."""
 
 
-def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool) -> np.ndarray:
-    """The flash records of a layer's rows (``REC_BYTES`` each), as bytes."""
-    kb = kernel_bias(w, b, int16_inputs).astype("<i4")
+def multiplier(shift: np.ndarray, acc_bits: int) -> np.ndarray:
+    """The requantisation multiplier of each row's record: the AVR kernel computes floor(v / 2^s)
+    as a byte selection by s (0 | 1..8 | 9..16 | 17..) and a multiply by m = 2^(8 − r),
+    r = s − 8·((s − 1) // 8) in 1..8, keeping the high byte; m = 0 for s = 0 (unused). A 24-bit
+    accumulator has floor(v / 2^s) = floor(v / 2^24) for s >= 24: m of s = 24."""
+    s = np.asarray(shift, dtype=np.int64)
+    s = np.minimum(s, 24) if acc_bits == 24 else s
+    return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
+
+
+def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
+                acc_bits: int | None = None) -> np.ndarray:
+    """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each), as bytes; the
+    accumulators are 24 bits for uint8 inputs, 32 for int16 inputs unless ``acc_bits`` says 24
+    (:func:`acc24`)."""
+    acc_bits = acc_bits or (32 if int16_inputs else 24)
+    if acc_bits not in REC_BYTES or (acc_bits == 32 and not int16_inputs):
+        raise ValueError(f"accumulators of {acc_bits} bits: the kernel has 24 (any layer) and 32 (int16 inputs)")
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
-    m = np.where(s & 7, 1 << (8 - (s & 7)), 0)
-    rec = np.zeros((len(kb), REC_BYTES), dtype=np.uint8)
-    rec[:, :4] = kb.view(np.uint8).reshape(-1, 4)
-    rec[:, 4] = s
-    rec[:, 5] = m
+    kb = kernel_bias(w, b, int16_inputs).astype("<i4").view(np.uint8).reshape(-1, 4)
+    n = REC_BYTES[acc_bits]
+    rec = np.zeros((len(kb), n), dtype=np.uint8)
+    rec[:, :n - 2] = kb[:, :n - 2]
+    rec[:, n - 2] = s
+    rec[:, n - 1] = multiplier(s, acc_bits)
     return rec.reshape(-1)
+
+
+def layer_records(q: QuantModel, layers: list[QLayer] | None = None) -> list[np.ndarray]:
+    """Every layer's row records as the firmware holds them (of :func:`kernel_layers`)."""
+    layers = kernel_layers(q) if layers is None else layers
+    first = 24 if acc24(q) else 32
+    return [row_records(l.w, l.b, l.shift, int16_inputs=i == 0, acc_bits=first if i == 0 else 24)
+            for i, l in enumerate(layers)]
 
 
 def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) -> str:
@@ -114,8 +207,10 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * model sha256: {model_sha256}",
         f" * actor digest: {q.source_digest}",
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
-        " * of 4/2/1 interleaved by input), per row a record: int32 bias (first layer:",
-        " * -32768 * sum(w + 128) folded in), shift, multiplier;",
+        " * of 4/2/1 interleaved by input), per row a record: the bias (first layer:",
+        " * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
+        " * shift, multiplier; a row saturated for every input",
+        " * stored as that constant (weights 0, shift 0);",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",
         f" * flash (model data): {model_bytes(q)} B; SRAM (inference buffers): {q.sram_bytes()} B */",
@@ -134,6 +229,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"#define SF_POLICY_N_GOLDEN {len(q.golden_in)}",
         f"#define SF_POLICY_CRC32 0x{model_crc32(q):08X}UL /* over every model byte, see sf_policy.c */",
         f"#define SF_POLICY_MODEL_BYTES {model_bytes(q)}u",
+        f"#define SF_POLICY_ACC24 {int(acc24(q))} /* the first layer in 24-bit accumulators on the AVR */",
         "",
         "/* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */",
         *render_features(q.inputs),
@@ -150,9 +246,10 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         "",
     ]
     out.append("#ifdef SF_POLICY_DATA_IMPL\n")
-    for i, l in enumerate(q.layers):
+    layers = kernel_layers(q)
+    for i, (l, rec) in enumerate(zip(layers, layer_records(q, layers))):
         out.append(_array("uint8_t", f"sf_w{i}", kernel_weights(l.w)))
-        out.append(_array("uint8_t", f"sf_r{i}", row_records(l.w, l.b, l.shift, int16_inputs=i == 0), per_line=12))
+        out.append(_array("uint8_t", f"sf_r{i}", rec, per_line=2 * (len(rec) // len(l.b))))
     for i, l in enumerate(q.layers):
         want = (-PWM_MAX, PWM_MAX) if i == n_layers - 1 else (0, ACT_MAX)
         if (l.lo, l.hi) != want:
@@ -169,14 +266,15 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
     out.append("#define SF_POLICY_LAYERS_POINT_RIGHT() (" + " && ".join(
         f"sf_layers[{i}].wu == sf_w{i} && sf_layers[{i}].rec == sf_r{i}" for i in range(n_layers)) + ")\n")
     # the forward pass: int16 in -> uint8 hidden (ping-pong buffers) -> int16 out
+    first = "sf_dense24_i16" if acc24(q) else "sf_dense_i16"  # 24- or 32-bit accumulators on the AVR
     body = ["static inline void sf_policy_forward(const int16_t *in, int16_t *out)", "{"]
     if n_layers == 1:
-        body.append("    sf_dense_i16_i16(&sf_layers[0], in, out);")
+        body.append(f"    {first}_i16(&sf_layers[0], in, out);")
     else:
         body.append("    uint8_t a[SF_POLICY_MAX_HIDDEN];")
         if n_layers == 3:
             body.append("    uint8_t b[SF_POLICY_MAX_HIDDEN];")
-        body.append("    sf_dense_i16_u8(&sf_layers[0], in, a);")
+        body.append(f"    {first}_u8(&sf_layers[0], in, a);")
         if n_layers == 3:
             body.append("    sf_dense_u8_u8(&sf_layers[1], a, b);")
             body.append("    sf_dense_u8_i16(&sf_layers[2], b, out);")

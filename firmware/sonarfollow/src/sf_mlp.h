@@ -9,7 +9,9 @@
  * computed once per layer; int16 inputs are offset to unsigned too (x + 32768, the exporter
  * folds -32768 * sum_i wu into that layer's bias). Rows are stored in groups of 4, then 2,
  * then 1, each group's weights interleaved input by input (export/cgen.py:kernel_weights).
- * Functions are named sf_dense_<input type>_<output type>; hidden activations are uint8
+ * Functions are named sf_dense_<input type>_<output type> (sf_dense24_*: int16 inputs in 24-bit
+ * accumulators, for layers the exporter checked; uint8 inputs are 24-bit always); a row record's
+ * bias is modulo 2^24 in 24-bit layers, whose every value w.x + b fits. Hidden activations are uint8
  * (ReLU). On the AVR the bounds are fixed, [0, 255] for uint8 and [-255, 255] for int16
  * outputs (the exporter emits no others); the host build honours lo/hi. */
 #ifndef SF_MLP_H
@@ -25,13 +27,17 @@ extern "C" {
 #define SF_MLP_MAX_ROWS 32
 /* Inputs a layer may have: the assembly's end test counts bytes of input in 8 bits. */
 #define SF_MLP_MAX_COLS 127
-/* Bytes per row record (bias, shift, multiplier). */
-#define SF_MLP_REC 6
+/* Bytes per row record (bias, shift, multiplier): layers in 24-bit accumulators (uint8 inputs,
+ * and sf_dense24_*) store the bias's low three bytes, the 32-bit int16 layer all four. */
+#define SF_MLP_REC24 5
+#define SF_MLP_REC32 6
 
 typedef struct {
     const uint8_t *wu;    /* flash: n_out x n_in weights, w + 128, in row groups (see above) */
-    const uint8_t *rec;   /* flash: n_out records of SF_MLP_REC bytes: the kernel bias (int32,
-                           * little-endian), the shift s, and m = 2^(8 - (s & 7)) (0 when s & 7 == 0) */
+    const uint8_t *rec;   /* flash: n_out records of SF_MLP_REC24 or SF_MLP_REC32 bytes: the kernel
+                           * bias (little-endian, 3 or 4 bytes), the shift s, and m = 2^(8 - r),
+                           * r = s - 8 * ((s - 1) / 8) in 1..8 (0 when s == 0; s >= 24 in 24 bits:
+                           * m of 24) */
     uint8_t n_in;
     uint8_t n_out;
     int16_t lo; /* saturation bounds; requires -256 <= lo and hi <= 255 (see sf_requant) */
@@ -39,6 +45,10 @@ typedef struct {
 } sf_layer_t;
 
 void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y);
+/* int16 inputs in 24-bit accumulators (faster on the AVR): only for a layer whose every row's
+ * w.x + b fits 24 bits over the inputs' whole range (the exporter checks and picks these). */
+void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y);
+void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y);
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y);
