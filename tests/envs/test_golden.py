@@ -1,0 +1,40 @@
+"""The env's trajectories are those recorded before the compiled physics core (``golden.py``):
+every observation, reward, pose, velocity and energy bit for bit, on every case."""
+
+import dataclasses
+import json
+import math
+
+import pytest
+
+from sonarfollow.envs import robot
+
+from tests.envs.golden import CASES, GOLDEN, rollout_digest
+
+RECORDED = json.loads(GOLDEN.read_text())
+
+
+def test_every_case_has_a_recording():
+    assert sorted(RECORDED) == sorted(CASES)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_trajectory_is_the_recorded_one_bit_for_bit(name):
+    got = rollout_digest(name)
+    want = RECORDED[name]
+    assert got["follower_pose"] == want["follower_pose"] and got["energy_j"] == want["energy_j"], name
+    assert got == want, f"{name}: the rollout's digest changed (same end pose; some step differs)"
+
+
+def test_the_digest_sees_a_one_ulp_change(monkeypatch):
+    """The check can fail: one ulp more on the follower's mass changes the digest."""
+    name = "nominal/s_curve"
+    before = rollout_digest(name, steps=60)["sha256"]
+    make = robot.make_params
+
+    def heavier(cfg, *a, **k):
+        p = make(cfg, *a, **k)
+        return dataclasses.replace(p, mass_kg=math.nextafter(p.mass_kg, math.inf))
+
+    monkeypatch.setattr(robot, "make_params", heavier)
+    assert rollout_digest(name, steps=60)["sha256"] != before
