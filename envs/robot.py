@@ -38,12 +38,20 @@ the gearbox, inertia J_s = 2·J_wheel + G²·J_rotor). Per physics step of h sec
    power V_t·i_b at the start and the end of the step (signed: regeneration counts negative).
 
 The step is :func:`substep`, a pure function of (params, state, body velocity, duties, h);
-:class:`SkidSteer` holds the params and the wheel state for the world.
+:class:`PyCore` steps it with its state (the readable reference), ``sonarfollow.envs._core.Core``
+(``_core.c``) is the same step compiled — the same IEEE operations in the same order, so the
+same results bit for bit (``tests/envs/test_core.py``); :class:`SkidSteer` holds the params and
+one of the two for the world (:func:`make_core`: ``SONARFOLLOW_CORE``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import math
+import os
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import NamedTuple
 
 from sonarfollow.envs.config import RobotConfig
@@ -54,6 +62,8 @@ SOR = 1.2
 """Over-relaxation of the Gauss–Seidel sweeps (projected SOR; converges for 0 < SOR < 2):
 with 1.2, 2 sweeps drift as little from a converged solve as 4 plain ones (tests: < 5 mm after
 6 s of random driving; 2 sweeps keep the env above 10,000 steps/s)."""
+TOL2 = 1e-24
+"""Squared velocity change of a sweep below which the friction solve has converged."""
 
 
 def inverse_kinematics(v_m_s: float, w_rad_s: float, half_track_m: float, wheel_radius_m: float):
@@ -188,7 +198,7 @@ def substep(p: Params, k: Held, s: State, vx: float, vy: float, w: float, h: flo
     w += ii * (c * (l1 - l0) - a * l2 + b * l3)
     wl += ijl * (l4 - r * l0)
     wr += ijr * (l5 - r * l1)
-    tol2 = 1e-24  # squared velocity change of a sweep below which the solve has converged
+    tol2 = TOL2
     # constants of the sweep, multiplied out once
     cii, aii, bii, rjl, rjr = c * ii, a * ii, b * ii, r * ijl, r * ijr
     sjl, sjr, stl, str_, slb, slf = SOR * jl, SOR * jr, SOR * m_tl, SOR * m_tr, SOR * m_lb, SOR * m_lf
@@ -238,8 +248,118 @@ def substep(p: Params, k: Held, s: State, vx: float, vy: float, w: float, h: flo
     return (vx, vy, w), State(wl, wr, (l0, l1, l2, l3, l4, l5), (k, cur)), energy, (il, ir)
 
 
+class PyCore:
+    """The follower's physics step with its state, in Python: the reference that the compiled
+    core (``_core.c``) transcribes, with the same interface.
+
+    ``hold(duty_l, duty_r, h)`` fixes the duty pair (a new :class:`Held`); ``step(vx, vy, w)``
+    is :func:`substep` in the body frame and returns ``(vx, vy, w, energy_j)``;
+    ``step_world(vel_x, vel_y, angle, w)`` takes the body's world-frame velocity and angle and
+    returns the force and torque that bring it to the step's end velocity over ``h``, and the
+    energy: ``(force_x, force_y, torque, energy_j)`` (what the world writes to pymunk).
+    """
+
+    def __init__(self, params: Params):
+        self.params = params
+        self._state = State()
+        self._held: Held | None = None
+        self._h = 0.0
+
+    def hold(self, duty_l: float, duty_r: float, h: float) -> None:
+        if not (h > 0.0 and math.isfinite(h)):
+            raise ValueError(f"hold: h must be positive and finite, got {h!r}")
+        self._held, self._h = hold(self.params, duty_l, duty_r, h), h
+
+    def step(self, vx: float, vy: float, w: float) -> tuple[float, float, float, float]:
+        if self._held is None:
+            raise RuntimeError("PyCore: hold(duty_l, duty_r, h) a duty pair before stepping")
+        (vx, vy, w), self._state, energy, _ = substep(self.params, self._held, self._state, vx, vy, w, self._h)
+        return vx, vy, w, energy
+
+    def step_world(self, vel_x: float, vel_y: float, angle: float, w: float) -> tuple[float, float, float, float]:
+        ca, sa = math.cos(angle), math.sin(angle)
+        vx, vy = ca * vel_x + sa * vel_y, -sa * vel_x + ca * vel_y
+        nx, ny, nw, energy = self.step(vx, vy, w)
+        d1, d2 = nx - vx, ny - vy
+        h = self._h
+        m_over_h, i_over_h = self.params.mass_kg / h, self.params.inertia / h
+        return m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2), i_over_h * (nw - w), energy
+
+    def get_state(self) -> tuple[float, float, tuple]:
+        s = self._state
+        return s.wl, s.wr, tuple(s.impulses)
+
+    def set_state(self, wl: float, wr: float, impulses) -> None:
+        self._state = State(float(wl), float(wr), tuple(float(x) for x in impulses))
+
+
+def core_args(p: Params) -> tuple[tuple, tuple, tuple]:
+    """The arguments of the compiled ``Core``: the params, the drive and the solver's constants,
+    in the order ``_core.c`` reads them (the one place that lists them)."""
+    d = p.drive
+    return ((p.mass_kg, p.inertia, p.r, p.c, p.a, p.b, p.j_side, p.traction_n, p.lateral_rear_n, p.lateral_front_n,
+             p.axle_nm, p.slip_angle_rad, p.iterations),
+            (d.battery_v, d.battery_r_ohm, *d.torque_per_amp, *d.emf, *d.resistance_ohm, d.current_limit_a,
+             d.deadband_duty, d.coast),
+            (SOR, TOL2))
+
+
+CORE_ENV = "SONARFOLLOW_CORE"
+CORE_CHOICES = ("auto", "compiled", "python")
+"""``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built, else the Python
+reference with one warning; ``compiled`` the compiled core or an error; ``python`` the Python
+reference, silently. Both give the same trajectories bit for bit; the compiled one is faster."""
+
+
+
+def _load_compiled():
+    """The compiled core, or None and why not: not built (``pip install -e .`` builds it), or
+    built from another ``_core.c`` than the one beside this file (stale: rebuild)."""
+    try:
+        from sonarfollow.envs import _core
+    except ImportError as exc:
+        return None, f"not built ({exc})"
+    src = Path(__file__).with_name("_core.c")
+    if src.exists() and hashlib.sha256(src.read_bytes()).hexdigest() != _core.SOURCE_SHA256:
+        return None, f"stale: {_core.__file__} was built from another {src.name} (rebuild: make core)"
+    return _core, None
+
+
+compiled_core, _CORE_ERROR = _load_compiled()
+_warned = False
+
+
+def core_choice() -> str:
+    """Which core :func:`make_core` gives, from ``SONARFOLLOW_CORE``: ``compiled`` or ``python``."""
+    global _warned
+    want = os.environ.get(CORE_ENV, "auto").strip().lower() or "auto"
+    if want not in CORE_CHOICES:
+        raise ValueError(f"{CORE_ENV}={want!r}: expected one of {', '.join(CORE_CHOICES)}")
+    if want == "python":
+        return "python"
+    if compiled_core is None:
+        if want == "compiled":
+            raise ImportError(f"{CORE_ENV}=compiled but the compiled core sonarfollow.envs._core is "
+                              f"{_CORE_ERROR}; build it with `make core` (or `pip install -e .`)")
+        if not _warned:
+            _warned = True
+            warnings.warn(f"sonarfollow.envs._core is {_CORE_ERROR}: the follower's physics runs in the Python "
+                          f"reference (the same trajectories, slower); `make core` builds it, {CORE_ENV}=python "
+                          f"silences this", RuntimeWarning, stacklevel=3)
+        return "python"
+    return "compiled"
+
+
+def make_core(params: Params):
+    """A fresh core (zero wheel state, no duty held) for ``params``: compiled or the reference."""
+    if core_choice() == "compiled":
+        return compiled_core.Core(*core_args(params))
+    return PyCore(params)
+
+
 class SkidSteer:
-    """The follower's dynamics for the world: params plus the wheel state; no pymunk here."""
+    """The follower's dynamics for the world: params plus a core (:func:`make_core`) that holds
+    the wheel state; no pymunk here."""
 
     def __init__(self, cfg: RobotConfig, drive: Drive, mass_scale: float = 1.0, friction_scale: float = 1.0,
                  traction_scale: float = 1.0):
@@ -248,17 +368,38 @@ class SkidSteer:
         self.inertia = self.params.inertia
         self.r, self.c = self.params.r, self.params.c
         self.drive = drive
-        self.state = State()
-        self._held: tuple | None = None
+        self.core = make_core(self.params)
+        self._held_key: tuple | None = None
+
+    @property
+    def state(self) -> State:
+        """The wheel speeds and the friction solve's warm start (``end`` is not exposed: the
+        core recomputes it, to the same values, after a write)."""
+        wl, wr, impulses = self.core.get_state()
+        return State(wl, wr, impulses)
+
+    @state.setter
+    def state(self, s: State) -> None:
+        self.core.set_state(s.wl, s.wr, s.impulses)
 
     def wheel_speeds(self, vx: float, w: float) -> tuple[float, float]:
         """Side wheel speeds [rad/s] that roll without slip at body speed and yaw rate."""
         return inverse_kinematics(vx, w, self.c, self.r)
 
+    def hold(self, duty_l: float, duty_r: float, h: float) -> None:
+        """Hold a duty pair from the next step on (kept, with its constants, while it repeats)."""
+        key = (duty_l, duty_r, h)
+        if key != self._held_key:
+            self.core.hold(duty_l, duty_r, h)
+            self._held_key = key
+
+    def hold_fresh(self, duty_l: float, duty_r: float, h: float) -> None:
+        """Hold a duty pair anew (what each control period does; the same motion as :meth:`hold`)."""
+        self.core.hold(duty_l, duty_r, h)
+        self._held_key = (duty_l, duty_r, h)
+
     def step(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float, h: float):
         """Advance the wheel state; returns the end-of-step body velocity and the step's energy [J]."""
-        held = self._held
-        if held is None or held[0] != (duty_l, duty_r, h):
-            held = self._held = ((duty_l, duty_r, h), hold(self.params, duty_l, duty_r, h))
-        vel, self.state, energy, _ = substep(self.params, held[1], self.state, vx, vy, w, h)
-        return vel, energy
+        self.hold(duty_l, duty_r, h)
+        vx, vy, w, energy = self.core.step(vx, vy, w)
+        return (vx, vy, w), energy

@@ -17,7 +17,7 @@ import pymunk
 
 from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
-from sonarfollow.envs.robot import SkidSteer, hold, substep
+from sonarfollow.envs.robot import SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
 from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, LEADER, NO_ECHO, SonarPair, faces_of_box, faces_of_polygon
 
@@ -28,6 +28,45 @@ _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 _SET_FORCE = pymunk.Body.force.fset
 _SET_TORQUE = pymunk.Body.torque.fset
+_GET_ANGLE = pymunk.Body.angle.fget
+_GET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fget
+
+
+def _chipmunk_accessors() -> tuple[int, ...] | None:
+    """Addresses of the Chipmunk functions behind pymunk's Body velocity, angle, angular
+    velocity, force and torque properties (what they call through cffi), for the compiled
+    core's ``bind``; None if this pymunk does not expose them."""
+    try:
+        from pymunk._chipmunk_cffi import ffi, lib
+
+        return tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name))) for name in (
+            "cpBodyGetVelocity", "cpBodyGetAngle", "cpBodyGetAngularVelocity", "cpBodySetForce", "cpBodySetTorque"))
+    except (ImportError, AttributeError, TypeError):
+        return None
+
+
+_ACCESSORS = _chipmunk_accessors()
+
+
+def _bind_body(core, body: pymunk.Body):
+    """The step of the follower's physics as one call returning the step's energy [J]: the
+    compiled core reading and writing the cpBody itself, or ``core.step_world`` between
+    pymunk's property accessors (the Python reference, or a pymunk without cffi addresses)."""
+    if hasattr(core, "bind") and _ACCESSORS is not None:
+        from pymunk._chipmunk_cffi import ffi
+
+        core.bind(body, int(ffi.cast("uintptr_t", body._body)), *_ACCESSORS)
+        return core.step_body
+    step_world = core.step_world
+
+    def step_body() -> float:
+        v = _GET_VELOCITY(body)
+        fx, fy, torque, energy = step_world(v.x, v.y, _GET_ANGLE(body), _GET_ANGULAR_VELOCITY(body))
+        _SET_FORCE(body, (fx, fy))
+        _SET_TORQUE(body, torque)
+        return energy
+
+    return step_body
 
 FOLLOWER_TYPE = 1
 LEADER_TYPE = 2
@@ -158,6 +197,7 @@ class World:
         shape.friction = 0.5
         space.add(body, shape)
         self.body, self.shape = body, shape
+        self._step_body = _bind_body(self.robot.core, body)
         self.nose_m = rc.length_m / 2
 
         lc = cfg.leader
@@ -233,24 +273,13 @@ class World:
 
     def step_physics(self, duty_l: float, duty_r: float) -> float:
         """Advance one physics step of ``physics_dt_s``; returns the battery energy [J].
-        (:meth:`step_period` runs the same step inlined; a test holds the two equal.)"""
-        b, h = self.body, self.h
-        v = b.velocity
-        ang = b.angle
-        ca, sa = math.cos(ang), math.sin(ang)
-        vx, vy, w = ca * v.x + sa * v.y, -sa * v.x + ca * v.y, b.angular_velocity
-        robot = self.robot
-        held = robot._held
-        if held is None or held[0] != (duty_l, duty_r, h):
-            held = robot._held = ((duty_l, duty_r, h), hold(robot.params, duty_l, duty_r, h))
-        (nx, ny, nw), robot.state, energy, _ = substep(robot.params, held[1], robot.state, vx, vy, w, h)
-        d1, d2 = nx - vx, ny - vy
-        m_over_h, i_over_h = robot.params.mass_kg / h, robot.params.inertia / h
-        b.force = (m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2))
-        b.torque = i_over_h * (nw - w)
+        (:meth:`step_period` runs the same steps with the sonar between them; a test holds the
+        two equal.)"""
+        self.robot.hold(duty_l, duty_r, self.h)
+        energy = self._step_body()
         self._drive_leader()
-        self.space.step(h)
-        self.t += h
+        self.space.step(self.h)
+        self.t += self.h
         return energy
 
     def _drive_leader(self) -> None:
@@ -291,10 +320,8 @@ class World:
         widths = [math.inf, math.inf]
         leader = [False, False]
         visible = False
-        robot = self.robot
-        params, state, h, held = robot.params, robot.state, self.h, None
-        m_over_h, i_over_h = params.mass_kg / h, params.inertia / h
-        get_velocity, set_force, set_torque = _GET_VELOCITY, _SET_FORCE, _SET_TORQUE
+        h, held = self.h, False
+        hold, step_body = self.robot.hold_fresh, self._step_body
         drive_leader, space_step = self._drive_leader, space.step
         for k in range(self.substeps):
             if k == 0 and together:
@@ -310,24 +337,16 @@ class World:
                 e = sonar.cast(space, body, i, self.leader_faces(), self.static_faces)
                 widths[i], leader[i] = sonar.echo_width_us(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
                 visible = visible or e.sees_leader
-            if k == delay or held is None:
+            if k == delay or not held:
                 if k == delay:
                     self.duty = (duty_l, duty_r)
-                held = hold(params, self.duty[0], self.duty[1], h)
-            # the follower's physics step (step_physics, inlined: this loop is the env's hot path)
-            v = get_velocity(body)
-            ang = body.angle
-            ca, sa = math.cos(ang), math.sin(ang)
-            vx, vy, wz = ca * v.x + sa * v.y, -sa * v.x + ca * v.y, body.angular_velocity
-            (nx, ny, nw), state, e_step, _ = substep(params, held, state, vx, vy, wz, h)
-            energy += e_step
-            d1, d2 = nx - vx, ny - vy
-            set_force(body, (m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2)))
-            set_torque(body, i_over_h * (nw - wz))
+                hold(self.duty[0], self.duty[1], h)
+                held = True
+            # the follower's physics step (step_physics's, with the sonar between: the env's hot path)
+            energy += step_body()
             drive_leader()
             space_step(h)
             self.t += h
-        robot.state = state
         ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
         echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
         return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)

@@ -1,0 +1,441 @@
+/* sonarfollow.envs._core — the follower's physics step compiled: robot.hold, robot.substep and
+ * motor.Drive.currents, and the world-frame wrapping of World.step_period, transcribed from the
+ * Python reference (envs/robot.py: PyCore, hold, substep; envs/motor.py: Drive) operation for
+ * operation, so that every result is the same IEEE double, bit for bit:
+ *
+ *   - the same operations in the same order (every expression keeps the Python's association);
+ *   - built with -ffp-contract=off and without fast-math (no fused multiply-adds, no
+ *     reassociation) and -fno-builtin-sin/-cos (no sincos fusion): the very libm cos and sin
+ *     that Python's math module calls;
+ *   - Python's min/max/abs/conditionals spelt out with their exact semantics (signed zeros).
+ *
+ * The Python code is the readable reference; tests/envs/test_core.py holds the two equal on
+ * random states, and tests/envs/test_golden.py the env to its recorded trajectories.
+ *
+ * Core.bind() takes the follower's cpBody and the addresses of five Chipmunk accessors (what
+ * pymunk's Body properties call through cffi), so that step_body() reads the body's velocity
+ * and angle and writes its force and torque without a Python frame per access.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdint.h>
+
+typedef struct { double x, y; } Vect; /* Chipmunk's cpVect (cpFloat is double in pymunk) */
+typedef Vect (*get_vect_fn)(void *);
+typedef double (*get_double_fn)(void *);
+typedef void (*set_vect_fn)(void *, Vect);
+typedef void (*set_double_fn)(void *, double);
+
+typedef struct {
+    /* robot.Params */
+    double mass, inertia, r, c, a, b, j_side, traction_n, lateral_rear_n, lateral_front_n, axle_nm, slip_angle;
+    long iterations;
+    double sor, tol2; /* robot.SOR and robot.TOL2: the reference's constants, passed in */
+    /* motor.Drive */
+    double battery_v, battery_r, torque_l, torque_r, emf_l, emf_r, res_l, res_r, current_limit, deadband;
+    int coast;
+} Params;
+
+typedef struct { double il, ir, vt, ib; int sl, sr; } Currents;
+
+typedef struct {  /* robot.Held, and the h it was computed for */
+    double h, dl, dr, cl, cr;
+    double side[2][2][3]; /* [side][saturated][J_eff, 1/J_eff, traction effective mass] */
+    double bt, blb, blf, bax, w_lb, w_lf;
+} Held;
+
+typedef struct {
+    PyObject_HEAD
+    Params p;
+    Held k;
+    int held;
+    double wl, wr, imp[6];
+    int end_valid; /* end holds the currents at the end of the last step, for this held pair */
+    Currents end;
+    PyObject *body; /* the pymunk Body bound (kept alive), its cpBody and the accessors */
+    void *cp_body;
+    get_vect_fn get_velocity;
+    get_double_fn get_angle, get_angular_velocity;
+    set_vect_fn set_force;
+    set_double_fn set_torque;
+} Core;
+
+/* Python's min(hi, x) then max(lo, x): min returns its first argument unless the second is
+ * smaller, max unless the second is larger. */
+static inline double py_clip(double x, double lim) {
+    double t = (x < lim) ? x : lim;
+    return (t > -lim) ? t : -lim;
+}
+
+/* n = b if n > b else (-b if n < -b else n) */
+static inline double clamp_cond(double n, double b) { return n > b ? b : (n < -b ? -b : n); }
+
+static inline double effective_duty(const Params *p, double duty) {
+    return (-p->deadband < duty && duty < p->deadband) ? 0.0 : duty;
+}
+
+/* motor.Drive.currents */
+static void currents(const Params *p, double dl, double dr, double wl, double wr, Currents *o) {
+    double rl = p->res_l, rr = p->res_r, el = p->emf_l, er = p->emf_r;
+    if (p->coast) {
+        el = (dl != 0.0) ? el * wl : 0.0;
+        er = (dr != 0.0) ? er * wr : 0.0;
+    } else {
+        el = el * wl;
+        er = er * wr;
+    }
+    double a = dl * dl / rl + dr * dr / rr;
+    double b = dl * el / rl + dr * er / rr;
+    double vt = (p->battery_v + p->battery_r * b) / (1.0 + p->battery_r * a);
+    double il = (dl * vt - el) / rl;
+    double ir = (dr * vt - er) / rr;
+    double lim = p->current_limit;
+    int sl = il > lim || il < -lim;
+    int sr = ir > lim || ir < -lim;
+    if (sl || sr) {
+        il = py_clip(il, lim);
+        ir = py_clip(ir, lim);
+        double ib = dl * il + dr * ir;
+        vt = p->battery_v - p->battery_r * ib;
+        o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = ib;
+        return;
+    }
+    o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = dl * il + dr * ir;
+}
+
+/* robot.hold (with Drive.effective_duty and Drive.damping) */
+static void hold(const Params *p, double duty_l, double duty_r, double h, Held *k) {
+    double dl = effective_duty(p, duty_l), dr = effective_duty(p, duty_r);
+    double bl = 1.0, br = 1.0;
+    if (p->coast) {
+        bl = (dl != 0.0) ? 1.0 : 0.0;
+        br = (dr != 0.0) ? 1.0 : 0.0;
+    }
+    double cl = p->torque_l * bl * p->emf_l / p->res_l, cr = p->torque_r * br * p->emf_r / p->res_r;
+    double im = 1.0 / p->mass, ii = 1.0 / p->inertia;
+    double base = im + p->c * p->c * ii;
+    double j0 = p->j_side, rr = p->r * p->r;
+    double jl = j0 + h * cl, jr = j0 + h * cr;
+    k->h = h; k->dl = dl; k->dr = dr; k->cl = cl; k->cr = cr;
+    k->side[0][0][0] = jl; k->side[0][0][1] = 1.0 / jl; k->side[0][0][2] = 1.0 / (base + rr / jl);
+    k->side[1][0][0] = jr; k->side[1][0][1] = 1.0 / jr; k->side[1][0][2] = 1.0 / (base + rr / jr);
+    for (int s = 0; s < 2; s++) {
+        k->side[s][1][0] = j0; k->side[s][1][1] = 1.0 / j0; k->side[s][1][2] = 1.0 / (base + rr / j0);
+    }
+    k->bt = h * p->traction_n; k->blb = h * p->lateral_rear_n; k->blf = h * p->lateral_front_n; k->bax = h * p->axle_nm;
+    k->w_lb = im + p->a * p->a * ii;
+    k->w_lf = im + p->b * p->b * ii;
+}
+
+/* robot.substep: the body velocity (v_x, v_y, ω) in its own frame in and out; returns the energy */
+static double substep(Core *self, double *pvx, double *pvy, double *pw) {
+    const Params *p = &self->p;
+    const Held *k = &self->k;
+    double h = k->h, dl = k->dl, dr = k->dr;
+    double wl = self->wl, wr = self->wr;
+    double vx = *pvx, vy = *pvy, w = *pw;
+    Currents st;
+    if (self->end_valid) st = self->end;
+    else currents(p, dl, dr, wl, wr, &st);
+    double il = st.il, ir = st.ir;
+    int sat_l = st.sl, sat_r = st.sr;
+    double p_start = st.vt * st.ib;
+    double kl = p->torque_l, kr = p->torque_r;
+    double jl = k->side[0][sat_l][0], ijl = k->side[0][sat_l][1], m_tl = k->side[0][sat_l][2];
+    double jr = k->side[1][sat_r][0], ijr = k->side[1][sat_r][1], m_tr = k->side[1][sat_r][2];
+    double j0 = p->j_side;
+    wl = (j0 * wl + h * (kl * il + (sat_l ? 0.0 : k->cl * wl))) * ijl;
+    wr = (j0 * wr + h * (kr * ir + (sat_r ? 0.0 : k->cr * wr))) * ijr;
+    (void)jl; (void)jr;
+    double im = 1.0 / p->mass, ii = 1.0 / p->inertia;
+    double c = p->c, a = p->a, b = p->b, r = p->r;
+    double bt = k->bt, blb = k->blb, blf = k->blf, bax = k->bax;
+    double alpha = p->slip_angle, g_lb, g_lf;
+    if (alpha > 0.0) {
+        double roll = 0.5 * (fabs(vx - c * w) + fabs(vx + c * w)) * alpha;
+        g_lb = roll / blb;
+        g_lf = roll / blf;
+    } else {
+        g_lb = g_lf = 0.0;
+    }
+    double m_lb = 1.0 / (k->w_lb + g_lb), m_lf = 1.0 / (k->w_lf + g_lf);
+    double l0 = self->imp[0], l1 = self->imp[1], l2 = self->imp[2], l3 = self->imp[3], l4 = self->imp[4],
+           l5 = self->imp[5];
+    vx += im * (l0 + l1);
+    vy += im * (l2 + l3);
+    w += ii * (c * (l1 - l0) - a * l2 + b * l3);
+    wl += ijl * (l4 - r * l0);
+    wr += ijr * (l5 - r * l1);
+    const double tol2 = p->tol2, SOR = p->sor;
+    double cii = c * ii, aii = a * ii, bii = b * ii, rjl = r * ijl, rjr = r * ijr;
+    double sjl = SOR * jl, sjr = SOR * jr, stl = SOR * m_tl, str_ = SOR * m_tr, slb = SOR * m_lb, slf = SOR * m_lf;
+    for (long it = 0; it < p->iterations; it++) {
+        double v0x = vx, v0y = vy, w0 = w, wl0 = wl, wr0 = wr, n, d;
+        n = clamp_cond(l4 - sjl * wl, bax); /* axle left */
+        d = n - l4;
+        wl += ijl * d;
+        l4 = n;
+        n = clamp_cond(l5 - sjr * wr, bax); /* axle right */
+        d = n - l5;
+        wr += ijr * d;
+        l5 = n;
+        n = clamp_cond(l0 - stl * (vx - c * w - r * wl), bt); /* traction left */
+        d = n - l0;
+        l0 = n;
+        vx += im * d;
+        w -= cii * d;
+        wl -= rjl * d;
+        n = clamp_cond(l1 - str_ * (vx + c * w - r * wr), bt); /* traction right */
+        d = n - l1;
+        l1 = n;
+        vx += im * d;
+        w += cii * d;
+        wr -= rjr * d;
+        n = clamp_cond(l2 - slb * (vy - a * w + g_lb * l2), blb); /* lateral rear */
+        d = n - l2;
+        l2 = n;
+        vy += im * d;
+        w -= aii * d;
+        n = clamp_cond(l3 - slf * (vy + b * w + g_lf * l3), blf); /* lateral front */
+        d = n - l3;
+        l3 = n;
+        vy += im * d;
+        w += bii * d;
+        double dx = vx - v0x, dy = vy - v0y, dw = w - w0, dl_ = wl - wl0, dr_ = wr - wr0;
+        if (dx * dx + dy * dy + dw * dw + dl_ * dl_ + dr_ * dr_ <= tol2) break;
+    }
+    currents(p, dl, dr, wl, wr, &self->end);
+    self->end_valid = 1;
+    double energy = 0.5 * h * (p_start + self->end.vt * self->end.ib);
+    self->wl = wl; self->wr = wr;
+    self->imp[0] = l0; self->imp[1] = l1; self->imp[2] = l2; self->imp[3] = l3; self->imp[4] = l4; self->imp[5] = l5;
+    *pvx = vx; *pvy = vy; *pw = w;
+    return energy;
+}
+
+/* World.step_period's inlined physics step: the world-frame velocity and the angle in, the force
+ * and torque that bring the body to the step's end velocity out. */
+static double step_world(Core *self, double velx, double vely, double angle, double wz, double *fx, double *fy,
+                         double *torque) {
+    double ca = cos(angle), sa = sin(angle);
+    double vx = ca * velx + sa * vely, vy = -sa * velx + ca * vely;
+    double nx = vx, ny = vy, nw = wz;
+    double energy = substep(self, &nx, &ny, &nw);
+    double d1 = nx - vx, d2 = ny - vy;
+    double h = self->k.h;
+    double m_over_h = self->p.mass / h, i_over_h = self->p.inertia / h;
+    *fx = m_over_h * (ca * d1 - sa * d2);
+    *fy = m_over_h * (sa * d1 + ca * d2);
+    *torque = i_over_h * (nw - wz);
+    return energy;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+
+static int check_positive(const char *name, double v) {
+    if (!(v > 0.0) || !isfinite(v)) {
+        PyObject *f = PyFloat_FromDouble(v);
+        if (f != NULL) {
+            PyErr_Format(PyExc_ValueError, "Core: %s must be positive and finite, got %R", name, f);
+            Py_DECREF(f);
+        }
+        return -1;
+    }
+    return 0;
+}
+
+static int Core_init(Core *self, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"params", "drive", "solver", NULL};
+    Params *p = &self->p;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "(ddddddddddddl)(ddddddddddp)(dd)", kwlist, &p->mass, &p->inertia,
+                                     &p->r, &p->c, &p->a, &p->b, &p->j_side, &p->traction_n, &p->lateral_rear_n,
+                                     &p->lateral_front_n, &p->axle_nm, &p->slip_angle, &p->iterations,
+                                     &p->battery_v, &p->battery_r, &p->torque_l, &p->torque_r, &p->emf_l, &p->emf_r,
+                                     &p->res_l, &p->res_r, &p->current_limit, &p->deadband, &p->coast, &p->sor,
+                                     &p->tol2))
+        return -1;
+    if (check_positive("mass_kg", p->mass) || check_positive("inertia", p->inertia) ||
+        check_positive("j_side", p->j_side) || check_positive("drive.resistance_ohm[0]", p->res_l) ||
+        check_positive("drive.resistance_ohm[1]", p->res_r))
+        return -1;
+    if (p->iterations < 1) {
+        PyErr_Format(PyExc_ValueError, "Core: iterations must be >= 1, got %ld", p->iterations);
+        return -1;
+    }
+    self->held = 0;
+    self->wl = self->wr = 0.0;
+    for (int i = 0; i < 6; i++) self->imp[i] = 0.0;
+    self->end_valid = 0;
+    return 0;
+}
+
+static int Core_traverse(Core *self, visitproc visit, void *arg) {
+    Py_VISIT(self->body);
+    return 0;
+}
+
+static int Core_clear(Core *self) {
+    Py_CLEAR(self->body);
+    self->cp_body = NULL;
+    return 0;
+}
+
+static void Core_dealloc(Core *self) {
+    PyObject_GC_UnTrack(self);
+    Core_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *Core_hold(Core *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "hold(duty_l, duty_r, h) takes 3 arguments, got %zd", nargs);
+        return NULL;
+    }
+    double dl = PyFloat_AsDouble(args[0]), dr = PyFloat_AsDouble(args[1]), h = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred()) return NULL;
+    if (!(h > 0.0) || !isfinite(h)) {
+        PyErr_Format(PyExc_ValueError, "hold: h must be positive and finite, got %R", args[2]);
+        return NULL;
+    }
+    hold(&self->p, dl, dr, h, &self->k);
+    self->held = 1;
+    self->end_valid = 0; /* a new Held: the last step's end currents were for another one */
+    Py_RETURN_NONE;
+}
+
+static int need_held(Core *self) {
+    if (!self->held) {
+        PyErr_SetString(PyExc_RuntimeError, "Core: hold(duty_l, duty_r, h) a duty pair before stepping");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *Core_step(Core *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "step(vx, vy, w) takes 3 arguments, got %zd", nargs);
+        return NULL;
+    }
+    double vx = PyFloat_AsDouble(args[0]), vy = PyFloat_AsDouble(args[1]), w = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred() || need_held(self)) return NULL;
+    double e = substep(self, &vx, &vy, &w);
+    return Py_BuildValue("dddd", vx, vy, w, e);
+}
+
+static PyObject *Core_step_world(Core *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) {
+        PyErr_Format(PyExc_TypeError, "step_world(vel_x, vel_y, angle, w) takes 4 arguments, got %zd", nargs);
+        return NULL;
+    }
+    double vx = PyFloat_AsDouble(args[0]), vy = PyFloat_AsDouble(args[1]), ang = PyFloat_AsDouble(args[2]),
+           w = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred() || need_held(self)) return NULL;
+    double fx, fy, tq;
+    double e = step_world(self, vx, vy, ang, w, &fx, &fy, &tq);
+    return Py_BuildValue("dddd", fx, fy, tq, e);
+}
+
+static PyObject *Core_bind(Core *self, PyObject *args) {
+    PyObject *body;
+    unsigned long long cp, gv, ga, gw, sf, st;
+    if (!PyArg_ParseTuple(args, "OKKKKKK", &body, &cp, &gv, &ga, &gw, &sf, &st)) return NULL;
+    if (!cp || !gv || !ga || !gw || !sf || !st) {
+        PyErr_SetString(PyExc_ValueError, "bind: a null cpBody or Chipmunk accessor address");
+        return NULL;
+    }
+    Py_INCREF(body);
+    Py_XSETREF(self->body, body);
+    self->cp_body = (void *)(uintptr_t)cp;
+    self->get_velocity = (get_vect_fn)(uintptr_t)gv;
+    self->get_angle = (get_double_fn)(uintptr_t)ga;
+    self->get_angular_velocity = (get_double_fn)(uintptr_t)gw;
+    self->set_force = (set_vect_fn)(uintptr_t)sf;
+    self->set_torque = (set_double_fn)(uintptr_t)st;
+    Py_RETURN_NONE;
+}
+
+static PyObject *Core_step_body(Core *self, PyObject *Py_UNUSED(ignored)) {
+    if (self->cp_body == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Core: bind() a body before step_body()");
+        return NULL;
+    }
+    if (need_held(self)) return NULL;
+    void *b = self->cp_body;
+    Vect v = self->get_velocity(b);
+    double ang = self->get_angle(b), w = self->get_angular_velocity(b);
+    double fx, fy, tq;
+    double e = step_world(self, v.x, v.y, ang, w, &fx, &fy, &tq);
+    Vect f = {fx, fy};
+    self->set_force(b, f);
+    self->set_torque(b, tq);
+    return PyFloat_FromDouble(e);
+}
+
+static PyObject *Core_get_state(Core *self, PyObject *Py_UNUSED(ignored)) {
+    return Py_BuildValue("dd(dddddd)", self->wl, self->wr, self->imp[0], self->imp[1], self->imp[2], self->imp[3],
+                         self->imp[4], self->imp[5]);
+}
+
+static PyObject *Core_set_state(Core *self, PyObject *args) {
+    double wl, wr, i[6];
+    if (!PyArg_ParseTuple(args, "dd(dddddd)", &wl, &wr, &i[0], &i[1], &i[2], &i[3], &i[4], &i[5])) return NULL;
+    self->wl = wl;
+    self->wr = wr;
+    for (int k = 0; k < 6; k++) self->imp[k] = i[k];
+    self->end_valid = 0;
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef Core_methods[] = {
+    {"hold", (PyCFunction)(void (*)(void))Core_hold, METH_FASTCALL,
+     "hold(duty_l, duty_r, h): the duty pair held from now on (robot.hold)"},
+    {"step", (PyCFunction)(void (*)(void))Core_step, METH_FASTCALL,
+     "step(vx, vy, w) -> (vx, vy, w, energy_j): one physics step in the body frame (robot.substep)"},
+    {"step_world", (PyCFunction)(void (*)(void))Core_step_world, METH_FASTCALL,
+     "step_world(vel_x, vel_y, angle, w) -> (force_x, force_y, torque, energy_j): the step from the world-frame "
+     "velocity"},
+    {"bind", (PyCFunction)Core_bind, METH_VARARGS,
+     "bind(body, cp_body, get_velocity, get_angle, get_angular_velocity, set_force, set_torque): addresses"},
+    {"step_body", (PyCFunction)Core_step_body, METH_NOARGS,
+     "step_body() -> energy_j: step_world on the bound body, its force and torque written"},
+    {"get_state", (PyCFunction)Core_get_state, METH_NOARGS, "get_state() -> (wl, wr, impulses)"},
+    {"set_state", (PyCFunction)Core_set_state, METH_VARARGS, "set_state(wl, wr, impulses)"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject CoreType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "sonarfollow.envs._core.Core",
+    .tp_doc = "The follower's physics step compiled (robot.PyCore is the reference)",
+    .tp_basicsize = sizeof(Core),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Core_init,
+    .tp_dealloc = (destructor)Core_dealloc,
+    .tp_traverse = (traverseproc)Core_traverse,
+    .tp_clear = (inquiry)Core_clear,
+    .tp_methods = Core_methods,
+};
+
+static struct PyModuleDef coremodule = {PyModuleDef_HEAD_INIT, "_core",
+                                        "The follower's physics step, compiled (see envs/_core.c).", -1, NULL};
+
+PyMODINIT_FUNC PyInit__core(void) {
+    if (PyType_Ready(&CoreType) < 0) return NULL;
+    PyObject *m = PyModule_Create(&coremodule);
+    if (m == NULL) return NULL;
+    Py_INCREF(&CoreType);
+    if (PyModule_AddObject(m, "Core", (PyObject *)&CoreType) < 0) {
+        Py_DECREF(&CoreType);
+        Py_DECREF(m);
+        return NULL;
+    }
+#ifndef SF_CORE_SOURCE_SHA256
+#define SF_CORE_SOURCE_SHA256 ""
+#endif
+    /* the sha256 of this file when it was built (setup.py): robot.py refuses a stale build */
+    if (PyModule_AddStringConstant(m, "SOURCE_SHA256", SF_CORE_SOURCE_SHA256) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}
