@@ -6,20 +6,28 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 APT_PKGS := gcc-avr avr-libc binutils-avr simavr libsimavr-dev avrdude arduino-mk pkg-config libelf-dev postgresql
 STAMP   := $(VENV)/.installed
+# the compiled physics core (envs/_core.c), rebuilt in place when it changes
+CORE_STAMP := $(VENV)/.core
 
-.PHONY: run quick test bench firmware deps venv clean
+.PHONY: run quick test bench firmware deps venv core clean
 
-run: venv deps            ## the whole job: baseline, train, evaluate, export, firmware in the loop
+run: venv core deps       ## the whole job: baseline, train, evaluate, export, firmware in the loop
 	$(BIN)/sonarfollow run $(ARGS)
 
-quick: venv deps          ## the whole job with tiny budgets (< 3 min)
+quick: venv core deps     ## the whole job with tiny budgets (< 3 min)
 	$(BIN)/sonarfollow run --quick $(ARGS)
 
-test: venv deps           ## the test suite
+test: venv core deps      ## the test suite
 	$(BIN)/python -m pytest $(ARGS)
 
-bench: venv
+bench: venv core
 	$(BIN)/sonarfollow bench
+
+core: $(CORE_STAMP)       ## the compiled physics core (pip install -e builds it too; this rebuilds it after an edit)
+
+$(CORE_STAMP): $(STAMP) envs/_core.c setup.py
+	$(BIN)/python setup.py -q build_ext --inplace
+	touch $@
 
 firmware: deps
 	$(MAKE) -C firmware
@@ -41,4 +49,4 @@ $(STAMP): pyproject.toml
 	touch $@
 
 clean:
-	rm -rf $(VENV) runs results firmware/build-* *.egg-info
+	rm -rf $(VENV) runs results firmware/build-* *.egg-info build envs/_core.*.so
