@@ -1,19 +1,26 @@
-"""The compiled physics core (``sonarfollow.envs._core``, from ``envs/_core.c``); everything else
-is in pyproject.toml. ``pip install -e .`` builds it in place; so does
-``python setup.py build_ext --inplace`` (``make core``)."""
+"""The compiled physics core (``sonarfollow.envs._core``, from ``envs/_core.c`` and
+``envs/_sonar.c``); everything else is in pyproject.toml. ``pip install -e .`` builds it in
+place; so does ``python setup.py build_ext --inplace`` (``make core``)."""
 
-import hashlib
+import importlib.util
 from pathlib import Path
 
 from setuptools import Extension, setup
 
-SOURCE = "envs/_core.c"
+HERE = Path(__file__).parent
+# envs/core.py lists the sources and digests them (stdlib only: loadable before the package is)
+_spec = importlib.util.spec_from_file_location("_sf_core_sources", HERE / "envs" / "core.py")
+_core_py = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_core_py)
+
 # Bit-exact with the Python reference: no fused multiply-adds, no fast-math reassociation, and
 # libm's own sin and cos (no sincos fusion), as Python's math module calls them.
 FLAGS = ["-O2", "-std=c11", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin-sin", "-fno-builtin-cos",
-         "-fno-builtin-sincos", "-Wall", "-Wextra", "-Wno-unused-parameter", "-Wno-missing-field-initializers"]
-digest = hashlib.sha256((Path(__file__).parent / SOURCE).read_bytes()).hexdigest()
+         "-fno-builtin-sincos", "-fno-builtin-atan2", "-Wall", "-Wextra", "-Wno-unused-parameter",
+         "-Wno-missing-field-initializers", "-Wno-cast-function-type"]
 
 setup(ext_modules=[Extension(
-    "sonarfollow.envs._core", [SOURCE], extra_compile_args=FLAGS, libraries=["m"],
-    define_macros=[("SF_CORE_SOURCE_SHA256", f'"{digest}"')])])
+    "sonarfollow.envs._core", [f"envs/{name}" for name in _core_py.SOURCES if name.endswith(".c")],
+    depends=[f"envs/{name}" for name in _core_py.SOURCES if name.endswith(".h")],
+    extra_compile_args=FLAGS, libraries=["m"],
+    define_macros=[("SF_CORE_SOURCE_SHA256", f'"{_core_py.source_digest(HERE / "envs")}"')])])

@@ -16,8 +16,8 @@
  * pymunk's Body properties call through cffi), so that step_body() reads the body's velocity
  * and angle and writes its force and torque without a Python frame per access.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_core.h"
+
 #include <math.h>
 #include <stdint.h>
 
@@ -429,10 +429,14 @@ PyMODINIT_FUNC PyInit__core(void) {
         Py_DECREF(m);
         return NULL;
     }
+    if (sf_sonar_add(m) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
 #ifndef SF_CORE_SOURCE_SHA256
 #define SF_CORE_SOURCE_SHA256 ""
 #endif
-    /* the sha256 of this file when it was built (setup.py): robot.py refuses a stale build */
+    /* the sha256 of the sources when it was built (setup.py): envs/core.py refuses a stale build */
     if (PyModule_AddStringConstant(m, "SOURCE_SHA256", SF_CORE_SOURCE_SHA256) < 0) {
         Py_DECREF(m);
         return NULL;

@@ -41,19 +41,16 @@ The step is :func:`substep`, a pure function of (params, state, body velocity, d
 :class:`PyCore` steps it with its state (the readable reference), ``sonarfollow.envs._core.Core``
 (``_core.c``) is the same step compiled — the same IEEE operations in the same order, so the
 same results bit for bit (``tests/envs/test_core.py``); :class:`SkidSteer` holds the params and
-one of the two for the world (:func:`make_core`: ``SONARFOLLOW_CORE``).
+one of the two for the world (:func:`make_core`; :mod:`sonarfollow.envs.core` chooses).
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import warnings
 from dataclasses import dataclass
-from pathlib import Path
 from typing import NamedTuple
 
+from sonarfollow.envs import core
 from sonarfollow.envs.config import RobotConfig
 from sonarfollow.envs.motor import Drive
 
@@ -304,56 +301,11 @@ def core_args(p: Params) -> tuple[tuple, tuple, tuple]:
             (SOR, TOL2))
 
 
-CORE_ENV = "SONARFOLLOW_CORE"
-CORE_CHOICES = ("auto", "compiled", "python")
-"""``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built, else the Python
-reference with one warning; ``compiled`` the compiled core or an error; ``python`` the Python
-reference, silently. Both give the same trajectories bit for bit; the compiled one is faster."""
-
-
-
-def _load_compiled():
-    """The compiled core, or None and why not: not built (``pip install -e .`` builds it), or
-    built from another ``_core.c`` than the one beside this file (stale: rebuild)."""
-    try:
-        from sonarfollow.envs import _core
-    except ImportError as exc:
-        return None, f"not built ({exc})"
-    src = Path(__file__).with_name("_core.c")
-    if src.exists() and hashlib.sha256(src.read_bytes()).hexdigest() != _core.SOURCE_SHA256:
-        return None, f"stale: {_core.__file__} was built from another {src.name} (rebuild: make core)"
-    return _core, None
-
-
-compiled_core, _CORE_ERROR = _load_compiled()
-_warned = False
-
-
-def core_choice() -> str:
-    """Which core :func:`make_core` gives, from ``SONARFOLLOW_CORE``: ``compiled`` or ``python``."""
-    global _warned
-    want = os.environ.get(CORE_ENV, "auto").strip().lower() or "auto"
-    if want not in CORE_CHOICES:
-        raise ValueError(f"{CORE_ENV}={want!r}: expected one of {', '.join(CORE_CHOICES)}")
-    if want == "python":
-        return "python"
-    if compiled_core is None:
-        if want == "compiled":
-            raise ImportError(f"{CORE_ENV}=compiled but the compiled core sonarfollow.envs._core is "
-                              f"{_CORE_ERROR}; build it with `make core` (or `pip install -e .`)")
-        if not _warned:
-            _warned = True
-            warnings.warn(f"sonarfollow.envs._core is {_CORE_ERROR}: the follower's physics runs in the Python "
-                          f"reference (the same trajectories, slower); `make core` builds it, {CORE_ENV}=python "
-                          f"silences this", RuntimeWarning, stacklevel=3)
-        return "python"
-    return "compiled"
-
-
 def make_core(params: Params):
-    """A fresh core (zero wheel state, no duty held) for ``params``: compiled or the reference."""
-    if core_choice() == "compiled":
-        return compiled_core.Core(*core_args(params))
+    """A fresh core (zero wheel state, no duty held) for ``params``: compiled or the reference
+    (:func:`sonarfollow.envs.core.choice`)."""
+    if core.choice() == "compiled":
+        return core.compiled.Core(*core_args(params))
     return PyCore(params)
 
 
@@ -370,6 +322,16 @@ class SkidSteer:
         self.drive = drive
         self.core = make_core(self.params)
         self._held_key: tuple | None = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "core": self.core.get_state()}  # the core as its wheel state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.core = make_core(self.params)
+        if self._held_key is not None:
+            self.core.hold(*self._held_key)
+        self.core.set_state(*state["core"])  # the end currents are recomputed: the same values
 
     @property
     def state(self) -> State:

@@ -39,6 +39,7 @@ from typing import NamedTuple
 import pymunk
 
 from sonarfollow.contract import NO_ECHO, max_ticks_for  # the reading when no echo returns (the firmware's)
+from sonarfollow.envs import core
 from sonarfollow.envs.config import SonarConfig
 
 FOLLOWER_CATEGORY = 0b10
@@ -48,6 +49,8 @@ LEADER = 0
 """Owner id of the leader's faces; statics are numbered from 1."""
 
 _BEAM_ITERATIONS = 8
+_BEAM_TOL_M = 1e-5
+"""The beam-edge iteration stops when the point moves less than this [m] (or the beam widens)."""
 
 
 def speed_of_sound_m_s(temperature_c: float) -> float:
@@ -139,6 +142,22 @@ class SonarPair:
         self.tan_mirror = math.tan(math.radians(lim))
         self.corner_range_m = cfg.corner_echo_range_m if corner_echo_range_m is None else corner_echo_range_m
         self.max_ticks = self.range_to_ticks_nominal(cfg.max_range_m)
+        self._compiled = self._compile()
+        """The same geometry compiled (``_sonar.c``), or None: :meth:`cast_from` in Python."""
+
+    def _compile(self):
+        if core.choice() != "compiled":
+            return None
+        b = self.beam
+        return core.compiled.Sonar(self.cfg.max_range_m, self.corner_range_m, self.tan_mirror, b.r, b.th, b.slope,
+                                   b.max_rad, _BEAM_ITERATIONS, _BEAM_TOL_M, math.hypot)
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_compiled": None}  # rebuilt from the same tables on unpickling
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._compiled = self._compile()
 
     # -- conversions the firmware shares ---------------------------------------------------
     def ticks_to_range_m(self, ticks: int) -> float:
@@ -227,7 +246,7 @@ class SonarPair:
             t_new = wlo if tf < wlo else (whi if tf > whi else tf)
             rho = math.hypot(dp, t_new - tf)
             th_new = beam(rho)
-            converged = abs(t_new - t) < 1e-5 or th_new >= th
+            converged = abs(t_new - t) < _BEAM_TOL_M or th_new >= th
             t, th = t_new, th_new
             if converged:
                 break
@@ -256,6 +275,14 @@ class SonarPair:
         return (and the leader's visibility) is checked for shadowing by a nearer surface."""
         sx, sy, yaw = self.sensor_pose(body, index)
         ux, uy = math.cos(yaw), math.sin(yaw)
+        if self._compiled is not None:
+            return Echo(*self._compiled.cast(sx, sy, ux, uy, leader_faces, static_faces, self._shadowed, space))
+        return self.cast_from(space, sx, sy, ux, uy, leader_faces, static_faces)
+
+    def cast_from(self, space: pymunk.Space, sx: float, sy: float, ux: float, uy: float, leader_faces: list,
+                  static_faces: list = ()) -> Echo:
+        """:meth:`cast` from a module at (sx, sy) facing (ux, uy): the Python reference of the
+        compiled ``Sonar.cast`` (``_sonar.c``)."""
         max_r, corner_r = self.cfg.max_range_m, self.corner_range_m
         tan_m = self.tan_mirror
         cands = []

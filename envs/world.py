@@ -229,6 +229,13 @@ class World:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
 
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_step_body"}  # bound to this cpBody
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._step_body = _bind_body(self.robot.core, self.body)
+
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
         """Walls around the rectangle (x0, y0, x1, y1), seen from inside."""

@@ -9,12 +9,12 @@ import warnings
 import numpy as np
 import pytest
 
-from sonarfollow.envs import robot
+from sonarfollow.envs import core, robot
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.world import World
 
-needs_core = pytest.mark.skipif(robot.compiled_core is None,
-                                reason=f"the compiled core sonarfollow.envs._core is {robot._CORE_ERROR} "
+needs_core = pytest.mark.skipif(core.compiled is None,
+                                reason=f"the compiled core sonarfollow.envs._core is {core.ERROR} "
                                        "(make core builds it)")
 
 
@@ -66,7 +66,7 @@ def _duty(rng: np.random.Generator, deadband: float) -> float:
 def test_compiled_core_is_the_python_reference_bit_for_bit(case):
     rng = np.random.default_rng(1000 + case)
     p = _random_params(rng, case)
-    ref, fast = robot.PyCore(p), robot.compiled_core.Core(*robot.core_args(p))
+    ref, fast = robot.PyCore(p), core.compiled.Core(*robot.core_args(p))
     h = float(rng.choice([0.015, 0.001, 0.005]))
     for step in range(150):
         if step == 0 or rng.random() < 0.3:  # a new duty pair (sometimes the same one again)
@@ -92,11 +92,12 @@ def test_bound_body_steps_as_the_python_reference_through_pymunk(monkeypatch):
     """The compiled core writing the cpBody itself moves the world as the reference does."""
     cfg = load_env_config(overrides={"randomization": {"enabled": True}})
     worlds = {}
-    for core in ("compiled", "python"):
-        monkeypatch.setenv(robot.CORE_ENV, core)
-        worlds[core] = World(cfg, np.random.default_rng(9), "room_clutter")
-    assert isinstance(worlds["compiled"].robot.core, robot.compiled_core.Core)
+    for which in ("compiled", "python"):
+        monkeypatch.setenv(core.CORE_ENV, which)
+        worlds[which] = World(cfg, np.random.default_rng(9), "room_clutter")
+    assert isinstance(worlds["compiled"].robot.core, core.compiled.Core)
     assert isinstance(worlds["python"].robot.core, robot.PyCore)
+    assert worlds["compiled"].sonar._compiled is not None and worlds["python"].sonar._compiled is None
     rng = np.random.default_rng(4)
     for duties in rng.uniform(-1, 1, (60, 2)).tolist():
         a, b = (w.step_period(*duties) for w in worlds.values())
@@ -107,23 +108,66 @@ def test_bound_body_steps_as_the_python_reference_through_pymunk(monkeypatch):
         assert fa.body.force == fb.body.force and fa.body.torque == fb.body.torque
 
 
+def _echo_bits(e) -> bytes:
+    return _bits((e.range_m, e.point or (7.0, 7.0), e.weakness)) + bytes([e.point is None, e.sees_leader, e.from_leader])
+
+
+@needs_core
+@pytest.mark.parametrize("scenario", ["cruise", "room_patrol", "room_clutter"])
+def test_compiled_sonar_is_the_python_reference_bit_for_bit(scenario):
+    """Random follower and leader poses (in rooms: walls, furniture, shadowing), randomised beams
+    and mirror limits: the compiled cast equals cast_from, and face and corner returns alike."""
+    rng = np.random.default_rng(len(scenario))
+    cfg = load_env_config(overrides={"randomization": {"enabled": True}})
+    hits = 0
+    for k in range(6):
+        w = World(cfg, np.random.default_rng(k), scenario)
+        s = w.sonar
+        for _ in range(80):
+            w.body.position = tuple(rng.uniform(-1.5, 1.5, 2).tolist())
+            w.body.angle = float(rng.uniform(-math.pi, math.pi))
+            w.space.reindex_shapes_for_body(w.body)
+            fx, fy, _ = w.follower_pose()
+            d, a = float(rng.uniform(0.15, 2.5)), float(rng.uniform(-0.6, 0.6)) + w.body.angle
+            w.place_leader(fx + d * math.cos(a), fy + d * math.sin(a), float(rng.uniform(-math.pi, math.pi)))
+            lf = w.leader_faces()
+            for i in (0, 1):
+                sx, sy, yaw = s.sensor_pose(w.body, i)
+                ux, uy = math.cos(yaw), math.sin(yaw)
+                got = s._compiled.cast(sx, sy, ux, uy, lf, w.static_faces, s._shadowed, w.space)
+                ref = s.cast_from(w.space, sx, sy, ux, uy, lf, w.static_faces)
+                assert _echo_bits(type(ref)(*got)) == _echo_bits(ref), (scenario, k, i, got, ref)
+                hits += got[3]
+                for face in lf + w.static_faces[:8]:
+                    for mirror in (False, True):
+                        a_, b_ = s._compiled.face_return(sx, sy, ux, uy, face, mirror), \
+                            s.face_return(sx, sy, ux, uy, face, mirror)
+                        assert (a_ is None) == (b_ is None) and (a_ is None or _bits(a_) == _bits(b_))
+                    c_, d_ = s._compiled.corner_return(sx, sy, ux, uy, face[0], face[1]), \
+                        s.corner_return(sx, sy, ux, uy, face[0], face[1])
+                    assert (c_ is None) == (d_ is None) and (c_ is None or _bits(c_) == _bits(d_))
+        for rho in rng.uniform(0.0, 5.0, 50).tolist() + list(s.beam.r):
+            assert _bits((s._compiled.beam(rho),)) == _bits((s.beam(rho),))
+    assert hits > 50  # the leader was echoed often enough for the test to mean something
+
+
 @needs_core
 def test_compiled_core_errors_name_what_is_wrong():
     p = robot.make_params(load_env_config().robot, World(load_env_config(), np.random.default_rng(0), "cruise").drive)
-    core = robot.compiled_core.Core(*robot.core_args(p))
+    fast = core.compiled.Core(*robot.core_args(p))
     with pytest.raises(RuntimeError, match="hold"):
-        core.step(0.0, 0.0, 0.0)
+        fast.step(0.0, 0.0, 0.0)
     with pytest.raises(RuntimeError, match="bind"):
-        core.step_body()
+        fast.step_body()
     with pytest.raises(ValueError, match="h must be positive"):
-        core.hold(0.5, 0.5, 0.0)
+        fast.hold(0.5, 0.5, 0.0)
     params, drive, solver = robot.core_args(p)
     with pytest.raises(ValueError, match="mass_kg"):
-        robot.compiled_core.Core((0.0, *params[1:]), drive, solver)
+        core.compiled.Core((0.0, *params[1:]), drive, solver)
     with pytest.raises(ValueError, match="iterations"):
-        robot.compiled_core.Core((*params[:-1], 0), drive, solver)
+        core.compiled.Core((*params[:-1], 0), drive, solver)
     with pytest.raises(TypeError):
-        robot.compiled_core.Core(params[:-1], drive, solver)  # a field missing
+        core.compiled.Core(params[:-1], drive, solver)  # a field missing
 
 
 def test_reference_errors_match_the_compiled_ones():
@@ -136,10 +180,10 @@ def test_reference_errors_match_the_compiled_ones():
 
 
 def test_missing_core_falls_back_to_the_reference_with_one_warning(monkeypatch):
-    monkeypatch.setattr(robot, "compiled_core", None)
-    monkeypatch.setattr(robot, "_CORE_ERROR", "not built (test)")
-    monkeypatch.setattr(robot, "_warned", False)
-    monkeypatch.delenv(robot.CORE_ENV, raising=False)
+    monkeypatch.setattr(core, "compiled", None)
+    monkeypatch.setattr(core, "ERROR", "not built (test)")
+    monkeypatch.setattr(core, "_warned", False)
+    monkeypatch.delenv(core.CORE_ENV, raising=False)
     cfg = load_env_config()
     with pytest.warns(RuntimeWarning, match="Python reference") as rec:
         w = World(cfg, np.random.default_rng(0), "cruise")
@@ -147,26 +191,26 @@ def test_missing_core_falls_back_to_the_reference_with_one_warning(monkeypatch):
     assert len(rec) == 1 and "not built (test)" in str(rec[0].message)
     assert isinstance(w.robot.core, robot.PyCore)
     w.step_period(0.5, 0.5)
-    monkeypatch.setenv(robot.CORE_ENV, "compiled")
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
     with pytest.raises(ImportError, match="make core"):
         World(cfg, np.random.default_rng(0), "cruise")
-    monkeypatch.setenv(robot.CORE_ENV, "python")
+    monkeypatch.setenv(core.CORE_ENV, "python")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert isinstance(World(cfg, np.random.default_rng(0), "cruise").robot.core, robot.PyCore)
 
 
 def test_core_choice_refuses_an_unknown_value(monkeypatch):
-    monkeypatch.setenv(robot.CORE_ENV, "fortran")
+    monkeypatch.setenv(core.CORE_ENV, "fortran")
     with pytest.raises(ValueError, match="SONARFOLLOW_CORE='fortran'.*auto, compiled, python"):
-        robot.core_choice()
+        core.choice()
 
 
 @needs_core
 def test_a_stale_build_is_refused(monkeypatch):
     """A build from another _core.c than the one in the tree is not used (it would drift)."""
-    monkeypatch.setattr(robot.compiled_core, "SOURCE_SHA256", "0" * 64)
-    core, why = robot._load_compiled()
-    assert core is None and "stale" in why
+    monkeypatch.setattr(core.compiled, "SOURCE_SHA256", "0" * 64)
+    built, why = core._load_compiled()
+    assert built is None and "stale" in why
     monkeypatch.undo()
-    assert robot._load_compiled() == (robot.compiled_core, None)
+    assert core._load_compiled() == (core.compiled, None)

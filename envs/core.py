@@ -1,0 +1,74 @@
+"""Which physics core runs: the compiled one (``sonarfollow.envs._core``, built from ``SOURCES``
+by ``setup.py``) or the Python reference (``robot.PyCore``, ``SonarPair.cast_reference``).
+Both give the same results bit for bit (``tests/envs/test_core.py``, ``test_golden.py``).
+
+``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built from the sources in
+this tree, else the Python reference with one warning; ``compiled`` the compiled core or an
+ImportError saying how to build it; ``python`` the Python reference, silently.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import warnings
+from pathlib import Path
+
+SOURCES = ("_core.c", "_sonar.c", "_core.h")
+"""The compiled core's sources (in envs/), in the order their digest reads them."""
+
+
+def source_digest(folder: Path) -> str:
+    """sha256 over the sources, in order (what setup.py bakes into the build)."""
+    h = hashlib.sha256()
+    for name in SOURCES:
+        h.update((folder / name).read_bytes())
+    return h.hexdigest()
+
+
+CORE_ENV = "SONARFOLLOW_CORE"
+CHOICES = ("auto", "compiled", "python")
+"""``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built, else the Python
+reference with one warning; ``compiled`` the compiled core or an error; ``python`` the Python
+reference, silently. Both give the same trajectories bit for bit; the compiled one is faster."""
+
+
+
+def _load_compiled():
+    """The compiled core, or None and why not: not built (``pip install -e .`` builds it), or
+    built from another ``_core.c`` than the one beside this file (stale: rebuild)."""
+    try:
+        from sonarfollow.envs import _core
+    except ImportError as exc:
+        return None, f"not built ({exc})"
+    here = Path(__file__).parent
+    if all((here / name).exists() for name in SOURCES) and source_digest(here) != _core.SOURCE_SHA256:
+        return None, f"stale: {_core.__file__} was built from other sources than {', '.join(SOURCES)} (rebuild: make core)"
+    return _core, None
+
+
+compiled, ERROR = _load_compiled()
+_warned = False
+
+
+def choice() -> str:
+    """Which core :func:`make_core` gives, from ``SONARFOLLOW_CORE``: ``compiled`` or ``python``."""
+    global _warned
+    want = os.environ.get(CORE_ENV, "auto").strip().lower() or "auto"
+    if want not in CHOICES:
+        raise ValueError(f"{CORE_ENV}={want!r}: expected one of {', '.join(CHOICES)}")
+    if want == "python":
+        return "python"
+    if compiled is None:
+        if want == "compiled":
+            raise ImportError(f"{CORE_ENV}=compiled but the compiled core sonarfollow.envs._core is "
+                              f"{ERROR}; build it with `make core` (or `pip install -e .`)")
+        if not _warned:
+            _warned = True
+            warnings.warn(f"sonarfollow.envs._core is {ERROR}: the follower's physics runs in the Python "
+                          f"reference (the same trajectories, slower); `make core` builds it, {CORE_ENV}=python "
+                          f"silences this", RuntimeWarning, stacklevel=3)
+        return "python"
+    return "compiled"
+
+
