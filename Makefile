@@ -25,7 +25,7 @@ bench: venv core
 
 core: $(CORE_STAMP)       ## the compiled physics core (pip install -e builds it too; this rebuilds it after an edit)
 
-$(CORE_STAMP): $(STAMP) envs/_core.c setup.py
+$(CORE_STAMP): $(STAMP) envs/_core.c envs/_sonar.c envs/_core.h envs/core.py setup.py
 	$(BIN)/python setup.py -q build_ext --inplace
 	touch $@
 

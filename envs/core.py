@@ -1,5 +1,5 @@
 """Which physics core runs: the compiled one (``sonarfollow.envs._core``, built from ``SOURCES``
-by ``setup.py``) or the Python reference (``robot.PyCore``, ``SonarPair.cast_reference``).
+by ``setup.py``) or the Python reference (``robot.PyCore``, ``SonarPair.cast_from``).
 Both give the same results bit for bit (``tests/envs/test_core.py``, ``test_golden.py``).
 
 ``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built from the sources in
@@ -28,15 +28,11 @@ def source_digest(folder: Path) -> str:
 
 CORE_ENV = "SONARFOLLOW_CORE"
 CHOICES = ("auto", "compiled", "python")
-"""``SONARFOLLOW_CORE``: ``auto`` (default) the compiled core if it is built, else the Python
-reference with one warning; ``compiled`` the compiled core or an error; ``python`` the Python
-reference, silently. Both give the same trajectories bit for bit; the compiled one is faster."""
-
 
 
 def _load_compiled():
-    """The compiled core, or None and why not: not built (``pip install -e .`` builds it), or
-    built from another ``_core.c`` than the one beside this file (stale: rebuild)."""
+    """The compiled core, or None and why not: not built (``pip install -e .`` or ``make core``
+    builds it), or built from other sources than those beside this file (stale: rebuild)."""
     try:
         from sonarfollow.envs import _core
     except ImportError as exc:
@@ -52,7 +48,8 @@ _warned = False
 
 
 def choice() -> str:
-    """Which core :func:`make_core` gives, from ``SONARFOLLOW_CORE``: ``compiled`` or ``python``."""
+    """Which core the world gets (``robot.make_core``, ``SonarPair``), from ``SONARFOLLOW_CORE``:
+    ``compiled`` or ``python``; the first fallback to the reference warns once per process."""
     global _warned
     want = os.environ.get(CORE_ENV, "auto").strip().lower() or "auto"
     if want not in CHOICES:
@@ -65,9 +62,9 @@ def choice() -> str:
                               f"{ERROR}; build it with `make core` (or `pip install -e .`)")
         if not _warned:
             _warned = True
-            warnings.warn(f"sonarfollow.envs._core is {ERROR}: the follower's physics runs in the Python "
-                          f"reference (the same trajectories, slower); `make core` builds it, {CORE_ENV}=python "
-                          f"silences this", RuntimeWarning, stacklevel=3)
+            warnings.warn(f"sonarfollow.envs._core is {ERROR}: the physics step and the sonar run in their "
+                          f"Python reference (the same trajectories, about 2x slower); `make core` builds it, "
+                          f"{CORE_ENV}=python silences this", RuntimeWarning, stacklevel=3)
         return "python"
     return "compiled"
 
