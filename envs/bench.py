@@ -14,6 +14,8 @@ machine hits all alike; ratios are of the medians.
   process: aggregate env steps/s (N per call) and the wall time per env step; the time of one
   batched call is N times that.
 
+The physics core (compiled or the Python reference, ``SONARFOLLOW_CORE``) is named in the header.
+
 ``--firmware N`` and ``--suite-workers 1 2`` add the firmware in the loop
 (``sonarfollow.agents.firmware_agent.bench_main``: envs/ imports no agent).
 """
@@ -28,7 +30,7 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 
-from sonarfollow.envs import ENV_ID
+from sonarfollow.envs import ENV_ID, core
 from sonarfollow.envs.batch import SonarFollowVectorEnv
 from sonarfollow.envs.sonar import RAY_FILTER
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
@@ -126,7 +128,7 @@ def main(steps: int, repeats: int, seed: int) -> dict[str, float]:
     med = run_bench(steps, repeats, seed)
     yard = med[YARDSTICK]
     print(f"env steps/s (median of {repeats} x {steps} steps, one process, random actions; "
-          f"x {YARDSTICK} = speed relative to {YARDSTICK} in this run):")
+          f"x {YARDSTICK} = speed relative to {YARDSTICK} in this run; physics core: {core.choice()}):")
     for name, v in med.items():
         extra = ""
         if name.startswith("batched x"):
