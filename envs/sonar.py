@@ -49,6 +49,7 @@ LEADER = 0
 """Owner id of the leader's faces; statics are numbered from 1."""
 
 _BEAM_ITERATIONS = 8
+_GET_ANGLE, _GET_POSITION = pymunk.Body.angle.fget, pymunk.Body.position.fget
 _BEAM_TOL_M = 1e-5
 """The beam-edge iteration stops when the point moves less than this [m] (or the beam widens)."""
 
@@ -185,9 +186,9 @@ class SonarPair:
     # -- geometry ----------------------------------------------------------------------------
     def sensor_pose(self, body: pymunk.Body, index: int) -> tuple[float, float, float]:
         px, py = self.positions[index]
-        ang = body.angle
+        ang = _GET_ANGLE(body)
         ca, sa = math.cos(ang), math.sin(ang)
-        bx, by = body.position
+        bx, by = _GET_POSITION(body)
         return bx + ca * px - sa * py, by + sa * px + ca * py, ang + self.yaws[index]
 
     def face_return(self, sx: float, sy: float, ux: float, uy: float, face: tuple, mirror: bool):

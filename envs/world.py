@@ -24,6 +24,7 @@ from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, LEADER, NO_ECHO, SonarPair
 # pymunk's Body setters through their properties: the same call without the per-instance
 # __setattr__ hook pymunk's bodies add for type checkers (a Python frame per write)
 _GET_VELOCITY = pymunk.Body.velocity.fget
+_GET_POSITION = pymunk.Body.position.fget
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 _SET_FORCE = pymunk.Body.force.fset
@@ -273,10 +274,10 @@ class World:
     def body_velocity(self) -> tuple[float, float, float]:
         """Follower velocity in its own frame: (v_x, v_y, ω)."""
         b = self.body
-        v = b.velocity
-        ang = b.angle
+        vx, vy = _GET_VELOCITY(b)
+        ang = _GET_ANGLE(b)
         ca, sa = math.cos(ang), math.sin(ang)
-        return ca * v.x + sa * v.y, -sa * v.x + ca * v.y, b.angular_velocity
+        return ca * vx + sa * vy, -sa * vx + ca * vy, _GET_ANGULAR_VELOCITY(b)
 
     def step_physics(self, duty_l: float, duty_r: float) -> float:
         """Advance one physics step of ``physics_dt_s``; returns the battery energy [J].
@@ -291,10 +292,10 @@ class World:
 
     def _drive_leader(self) -> None:
         lead, h = self.leader, self.h
-        ang = lead.angle
+        ang = _GET_ANGLE(lead)
         if self.scenario.uses_pose:
-            pos = lead.position
-            v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, ang))
+            x, y = _GET_POSITION(lead)
+            v_cmd, w_cmd = self.scenario.command(self.t, (x, y, ang))
         else:
             v_cmd, w_cmd = self.scenario.command(self.t, None)
         dv, lim = v_cmd - self.leader_speed, LEADER_ACCEL_M_S2 * h
@@ -393,13 +394,16 @@ class World:
 
     def follower_pose(self) -> tuple[float, float, float]:
         b = self.body
-        return b.position.x, b.position.y, b.angle
+        x, y = _GET_POSITION(b)  # one read of each property (pymunk's accessors cost a frame each)
+        return x, y, _GET_ANGLE(b)
 
     def leader_pose(self) -> tuple[float, float, float]:
         b = self.leader
-        return b.position.x, b.position.y, b.angle
+        x, y = _GET_POSITION(b)
+        return x, y, _GET_ANGLE(b)
 
     def leader_velocity(self) -> tuple[float, float, float]:
         """The leader's world-frame velocity and yaw rate (v_x, v_y, ω) — ground truth."""
         b = self.leader
-        return b.velocity.x, b.velocity.y, b.angular_velocity
+        vx, vy = _GET_VELOCITY(b)
+        return vx, vy, _GET_ANGULAR_VELOCITY(b)
