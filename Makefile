@@ -17,8 +17,8 @@ run: venv core deps       ## the whole job: baseline, train, evaluate, export, f
 quick: venv core deps     ## the whole job with tiny budgets (< 3 min)
 	$(BIN)/sonarfollow run --quick $(ARGS)
 
-test: venv core deps      ## the test suite
-	$(BIN)/python -m pytest $(ARGS)
+test: venv core deps      ## the test suite (the compiled core required: its tests must not skip here)
+	SONARFOLLOW_CORE=compiled $(BIN)/python -m pytest $(ARGS)
 
 bench: venv core
 	$(BIN)/sonarfollow bench

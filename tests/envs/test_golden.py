@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sonarfollow.envs import robot
+from sonarfollow.envs import core, robot
 
 from tests.envs.golden import CASES, GOLDEN, rollout_digest
 
@@ -18,8 +18,15 @@ def test_every_case_has_a_recording():
     assert sorted(RECORDED) == sorted(CASES)
 
 
+CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
+    core.compiled is None, reason=f"the compiled core is {core.ERROR} (make core builds it)"))]
+
+
+@pytest.mark.parametrize("which", CORES)
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_trajectory_is_the_recorded_one_bit_for_bit(name):
+def test_trajectory_is_the_recorded_one_bit_for_bit(name, which, monkeypatch):
+    """Either core: the Python reference and the compiled one both reproduce the recording."""
+    monkeypatch.setenv(core.CORE_ENV, which)
     got = rollout_digest(name)
     want = RECORDED[name]
     assert got["follower_pose"] == want["follower_pose"] and got["energy_j"] == want["energy_j"], name
