@@ -63,7 +63,7 @@ def choice() -> str:
         if not _warned:
             _warned = True
             warnings.warn(f"sonarfollow.envs._core is {ERROR}: the physics step and the sonar run in their "
-                          f"Python reference (the same trajectories, about 2x slower); `make core` builds it, "
+                          f"Python reference (the same trajectories, about 2.4x slower); `make core` builds it, "
                           f"{CORE_ENV}=python silences this", RuntimeWarning, stacklevel=3)
         return "python"
     return "compiled"
