@@ -17,17 +17,57 @@ import pymunk
 
 from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
-from sonarfollow.envs.robot import SkidSteer, hold, substep
+from sonarfollow.envs.robot import SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
 from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, LEADER, NO_ECHO, SonarPair, faces_of_box, faces_of_polygon
 
 # pymunk's Body setters through their properties: the same call without the per-instance
 # __setattr__ hook pymunk's bodies add for type checkers (a Python frame per write)
 _GET_VELOCITY = pymunk.Body.velocity.fget
+_GET_POSITION = pymunk.Body.position.fget
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 _SET_FORCE = pymunk.Body.force.fset
 _SET_TORQUE = pymunk.Body.torque.fset
+_GET_ANGLE = pymunk.Body.angle.fget
+_GET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fget
+
+
+def _chipmunk_accessors() -> tuple[int, ...] | None:
+    """Addresses of the Chipmunk functions behind pymunk's Body velocity, angle, angular
+    velocity, force and torque properties (what they call through cffi), for the compiled
+    core's ``bind``; None if this pymunk does not expose them."""
+    try:
+        from pymunk._chipmunk_cffi import ffi, lib
+
+        return tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name))) for name in (
+            "cpBodyGetVelocity", "cpBodyGetAngle", "cpBodyGetAngularVelocity", "cpBodySetForce", "cpBodySetTorque"))
+    except (ImportError, AttributeError, TypeError):
+        return None
+
+
+_ACCESSORS = _chipmunk_accessors()
+
+
+def _bind_body(core, body: pymunk.Body):
+    """The step of the follower's physics as one call returning the step's energy [J]: the
+    compiled core reading and writing the cpBody itself, or ``core.step_world`` between
+    pymunk's property accessors (the Python reference, or a pymunk without cffi addresses)."""
+    if hasattr(core, "bind") and _ACCESSORS is not None:
+        from pymunk._chipmunk_cffi import ffi
+
+        core.bind(body, int(ffi.cast("uintptr_t", body._body)), *_ACCESSORS)
+        return core.step_body
+    step_world = core.step_world
+
+    def step_body() -> float:
+        v = _GET_VELOCITY(body)
+        fx, fy, torque, energy = step_world(v.x, v.y, _GET_ANGLE(body), _GET_ANGULAR_VELOCITY(body))
+        _SET_FORCE(body, (fx, fy))
+        _SET_TORQUE(body, torque)
+        return energy
+
+    return step_body
 
 FOLLOWER_TYPE = 1
 LEADER_TYPE = 2
@@ -158,6 +198,7 @@ class World:
         shape.friction = 0.5
         space.add(body, shape)
         self.body, self.shape = body, shape
+        self._step_body = _bind_body(self.robot.core, body)
         self.nose_m = rc.length_m / 2
 
         lc = cfg.leader
@@ -188,6 +229,13 @@ class World:
         for x, y, wdt, hgt in self.scenario.furniture:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_step_body"}  # bound to this cpBody
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._step_body = _bind_body(self.robot.core, self.body)
 
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
@@ -226,39 +274,28 @@ class World:
     def body_velocity(self) -> tuple[float, float, float]:
         """Follower velocity in its own frame: (v_x, v_y, ω)."""
         b = self.body
-        v = b.velocity
-        ang = b.angle
+        vx, vy = _GET_VELOCITY(b)
+        ang = _GET_ANGLE(b)
         ca, sa = math.cos(ang), math.sin(ang)
-        return ca * v.x + sa * v.y, -sa * v.x + ca * v.y, b.angular_velocity
+        return ca * vx + sa * vy, -sa * vx + ca * vy, _GET_ANGULAR_VELOCITY(b)
 
     def step_physics(self, duty_l: float, duty_r: float) -> float:
         """Advance one physics step of ``physics_dt_s``; returns the battery energy [J].
-        (:meth:`step_period` runs the same step inlined; a test holds the two equal.)"""
-        b, h = self.body, self.h
-        v = b.velocity
-        ang = b.angle
-        ca, sa = math.cos(ang), math.sin(ang)
-        vx, vy, w = ca * v.x + sa * v.y, -sa * v.x + ca * v.y, b.angular_velocity
-        robot = self.robot
-        held = robot._held
-        if held is None or held[0] != (duty_l, duty_r, h):
-            held = robot._held = ((duty_l, duty_r, h), hold(robot.params, duty_l, duty_r, h))
-        (nx, ny, nw), robot.state, energy, _ = substep(robot.params, held[1], robot.state, vx, vy, w, h)
-        d1, d2 = nx - vx, ny - vy
-        m_over_h, i_over_h = robot.params.mass_kg / h, robot.params.inertia / h
-        b.force = (m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2))
-        b.torque = i_over_h * (nw - w)
+        (:meth:`step_period` runs the same steps with the sonar between them; a test holds the
+        two equal.)"""
+        self.robot.hold(duty_l, duty_r, self.h)
+        energy = self._step_body()
         self._drive_leader()
-        self.space.step(h)
-        self.t += h
+        self.space.step(self.h)
+        self.t += self.h
         return energy
 
     def _drive_leader(self) -> None:
         lead, h = self.leader, self.h
-        ang = lead.angle
+        ang = _GET_ANGLE(lead)
         if self.scenario.uses_pose:
-            pos = lead.position
-            v_cmd, w_cmd = self.scenario.command(self.t, (pos.x, pos.y, ang))
+            x, y = _GET_POSITION(lead)
+            v_cmd, w_cmd = self.scenario.command(self.t, (x, y, ang))
         else:
             v_cmd, w_cmd = self.scenario.command(self.t, None)
         dv, lim = v_cmd - self.leader_speed, LEADER_ACCEL_M_S2 * h
@@ -291,10 +328,8 @@ class World:
         widths = [math.inf, math.inf]
         leader = [False, False]
         visible = False
-        robot = self.robot
-        params, state, h, held = robot.params, robot.state, self.h, None
-        m_over_h, i_over_h = params.mass_kg / h, params.inertia / h
-        get_velocity, set_force, set_torque = _GET_VELOCITY, _SET_FORCE, _SET_TORQUE
+        h, held = self.h, False
+        hold, step_body = self.robot.hold_fresh, self._step_body
         drive_leader, space_step = self._drive_leader, space.step
         for k in range(self.substeps):
             if k == 0 and together:
@@ -310,24 +345,16 @@ class World:
                 e = sonar.cast(space, body, i, self.leader_faces(), self.static_faces)
                 widths[i], leader[i] = sonar.echo_width_us(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
                 visible = visible or e.sees_leader
-            if k == delay or held is None:
+            if k == delay or not held:
                 if k == delay:
                     self.duty = (duty_l, duty_r)
-                held = hold(params, self.duty[0], self.duty[1], h)
-            # the follower's physics step (step_physics, inlined: this loop is the env's hot path)
-            v = get_velocity(body)
-            ang = body.angle
-            ca, sa = math.cos(ang), math.sin(ang)
-            vx, vy, wz = ca * v.x + sa * v.y, -sa * v.x + ca * v.y, body.angular_velocity
-            (nx, ny, nw), state, e_step, _ = substep(params, held, state, vx, vy, wz, h)
-            energy += e_step
-            d1, d2 = nx - vx, ny - vy
-            set_force(body, (m_over_h * (ca * d1 - sa * d2), m_over_h * (sa * d1 + ca * d2)))
-            set_torque(body, i_over_h * (nw - wz))
+                hold(self.duty[0], self.duty[1], h)
+                held = True
+            # the follower's physics step (step_physics's, with the sonar between: the env's hot path)
+            energy += step_body()
             drive_leader()
             space_step(h)
             self.t += h
-        robot.state = state
         ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
         echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
         return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)
@@ -367,13 +394,16 @@ class World:
 
     def follower_pose(self) -> tuple[float, float, float]:
         b = self.body
-        return b.position.x, b.position.y, b.angle
+        x, y = _GET_POSITION(b)  # one read of each property (pymunk's accessors cost a frame each)
+        return x, y, _GET_ANGLE(b)
 
     def leader_pose(self) -> tuple[float, float, float]:
         b = self.leader
-        return b.position.x, b.position.y, b.angle
+        x, y = _GET_POSITION(b)
+        return x, y, _GET_ANGLE(b)
 
     def leader_velocity(self) -> tuple[float, float, float]:
         """The leader's world-frame velocity and yaw rate (v_x, v_y, ω) — ground truth."""
         b = self.leader
-        return b.velocity.x, b.velocity.y, b.angular_velocity
+        vx, vy = _GET_VELOCITY(b)
+        return vx, vy, _GET_ANGULAR_VELOCITY(b)
