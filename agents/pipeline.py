@@ -79,13 +79,19 @@ class StageError(RuntimeError):
     pass
 
 
+BUILT_SUFFIXES = (".so", ".pyd", ".pyc", ".o")
+"""Build products inside source folders (the compiled physics core): their sources are hashed,
+and a rebuild with another compiler must not rerun stages whose results it cannot change."""
+
+
 def _hash(*parts: Any) -> str:
     h = hashlib.sha256()
     for p in parts:
         if isinstance(p, Path):
             if p.is_dir():
                 for f in sorted(p.rglob("*")):
-                    if f.is_file() and "__pycache__" not in f.parts and not f.name.startswith("."):
+                    if (f.is_file() and "__pycache__" not in f.parts and not f.name.startswith(".")
+                            and f.suffix not in BUILT_SUFFIXES):
                         h.update(str(f.relative_to(p)).encode())
                         h.update(f.read_bytes())
             elif p.exists():

@@ -102,3 +102,16 @@ def test_a_physics_change_reruns_what_depends_on_it(quick_run, tmp_path):
     changed = {n for n in before if before[n] != after[n]}
     assert changed == {"baseline", "baseline-source", "oracle", "train", "evaluate", "export", "int8", "seeds", "loop",
                        "robustness"}
+
+
+def test_stage_keys_ignore_build_products_in_source_folders(tmp_path):
+    """A rebuilt extension (another compiler, another machine) reruns nothing: its sources are
+    what the key covers."""
+    from sonarfollow.agents.pipeline import _hash
+
+    (tmp_path / "core.c").write_text("int x;")
+    before = _hash(tmp_path)
+    (tmp_path / "_core.cpython-311-x86_64-linux-gnu.so").write_bytes(b"\x7fELF...")
+    assert _hash(tmp_path) == before
+    (tmp_path / "core.c").write_text("int y;")
+    assert _hash(tmp_path) != before
