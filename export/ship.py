@@ -37,5 +37,9 @@ def ship(run_dir: str | Path) -> Path:
             record["all_seeds"] = st["seeds"]["result"]
             record["training"] = st["train"]["result"].get("seeds")
     (dest / "record.json").write_text(json.dumps(record, indent=2) + "\n")
+    # the run's config beside the model, as in a run folder: what QAT reads the training world from
+    tmp = dest / "config.yaml.tmp"
+    shutil.copyfile(run / "config.yaml", tmp)
+    tmp.replace(dest / "config.yaml")
     export_c(DEFAULT_MODEL, GENERATED_DIR)
     return DEFAULT_MODEL

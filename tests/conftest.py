@@ -7,6 +7,17 @@ from sonarfollow.envs.config import load_env_config
 QUIET_SONAR = {"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0}}
 
 
+@pytest.fixture(autouse=True)
+def _post_training_quantisation_unless_marked(request, monkeypatch):
+    """Tests export with post-training quantisation: quantisation-aware fine-tuning (the
+    product's default, ~16 s of rollouts per export) is tested on its own
+    (tests/export/test_qat.py) and, as the default, by the tests marked ``default_qat``."""
+    if request.node.get_closest_marker("default_qat") is None:
+        from sonarfollow.export import qat
+
+        monkeypatch.setattr(qat, "DEFAULT_QAT", False)
+
+
 @pytest.fixture
 def quiet_cfg():
     """Default config with every random sonar effect off."""

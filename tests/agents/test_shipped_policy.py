@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from sonarfollow.export.actor import load_actor
 from sonarfollow.export.actor import DEFAULT_MODEL
 from sonarfollow.export.export import build_c_export
@@ -19,6 +21,7 @@ def test_shipped_policy_has_its_record():
     assert ppo["collision_rate"] <= base["collision_rate"] and ppo["lost_rate"] <= base["lost_rate"]
 
 
+@pytest.mark.default_qat
 def test_committed_firmware_header_is_the_export_of_the_shipped_policy():
     actor = load_actor(DEFAULT_MODEL)
     assert actor.sizes == [12, 16, 16, 2]  # the default observation's 12 inputs
