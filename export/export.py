@@ -168,10 +168,21 @@ def build_c_export(model: str | Path | None = None, env_config: str | None = Non
     return q, header, meta
 
 
+def _check_folder(folder: Path) -> None:
+    """Refuse, before any work (QAT fine-tunes for seconds), an output folder that cannot be one."""
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise ExportError(f"output folder {folder} is a file" if p == folder else
+                                  f"output folder {folder} cannot be made: a part of its path is a file")
+            return
+
+
 def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | None = None,
              qat: bool | str | None = None) -> dict:
-    q, header, meta = build_c_export(model, env_config, qat)
     out = Path(out_dir)
+    _check_folder(out)
+    q, header, meta = build_c_export(model, env_config, qat)
     _write_atomic({out / HEADER_NAME: header, out / "policy.json": json.dumps(meta, indent=2) + "\n"})
     return meta
 
