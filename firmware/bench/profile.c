@@ -11,6 +11,7 @@
 #include <stdint.h>
 
 #include "sf_bench_inputs.h"
+#include "sf_bench_io.h"
 #include "sf_mlp.h"
 #include "sf_pgm.h"
 #define SF_POLICY_DATA_IMPL
@@ -18,38 +19,9 @@
 
 _Static_assert(SF_POLICY_N_LAYERS == 3, "the profile times three-layer policies");
 
-static void put(char c)
-{
-    while (!(UCSR0A & (1u << UDRE0))) {
-    }
-    UDR0 = (uint8_t)c;
-}
-
-static void put_int(int32_t v)
-{
-    char buf[12];
-    uint8_t n = 0;
-    uint32_t u = v < 0 ? (uint32_t)(-v) : (uint32_t)v;
-    do {
-        buf[n++] = (char)('0' + u % 10u);
-        u /= 10u;
-    } while (u);
-    put(' ');
-    if (v < 0) {
-        put('-');
-    }
-    while (n) {
-        put(buf[--n]);
-    }
-}
-
 int main(void)
 {
-    cli();
-    UBRR0 = 8;
-    UCSR0B = (uint8_t)(1u << TXEN0);
-    TCCR1A = 0;
-    TCCR1B = (uint8_t)(1u << CS10);
+    bench_io_init();
     static int16_t in[SF_BENCH_N_IN];
     static int16_t out[SF_BENCH_N_OUT];
     static uint8_t a[SF_POLICY_MAX_HIDDEN], b[SF_POLICY_MAX_HIDDEN];
