@@ -41,7 +41,7 @@ import numpy as np
 
 from sonarfollow.contract import PWM_MAX, ObservationSpec
 from sonarfollow.export.actor import ActorMLP, ModelError, check_architecture
-from sonarfollow.export.quantize import ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize
+from sonarfollow.export.quantize import ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize, rollout_observations
 
 QAT_SEED_BASE = 920_000
 """DAgger rollouts: round r, scenario i, episode k on ``QAT_SEED_BASE + 10,000·r + 100·i + k``
@@ -198,24 +198,6 @@ def training_env_config(model_path: str | Path | None, fallback):
     if not isinstance(data, dict) or not isinstance(data.get("env"), dict):
         raise ModelError(f"{run_cfg}: a training run's config.yaml holds an 'env' mapping; this one does not")
     return env_config_from_saved(data["env"], f"{run_cfg} (env)")
-
-
-def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1) -> np.ndarray:
-    """Observations of ``policy`` (obs → duty) driving every scenario of ``env_cfg`` in closed
-    loop, scenario i episode k on seed ``seed_base + 100·i + k``."""
-    from sonarfollow.envs.sonar_follow import SonarFollowEnv
-
-    env = SonarFollowEnv(env_cfg)
-    out = []
-    for i, sc in enumerate(env_cfg.episode.scenarios):
-        for k in range(episodes_per_scenario):
-            obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
-            done = False
-            while not done:
-                out.append(obs)
-                obs, _, term, trunc, _ = env.step(policy(obs))
-                done = term or trunc
-    return np.asarray(out, dtype=np.float32)
 
 
 def int8_policy(q: QuantModel):

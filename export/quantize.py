@@ -175,8 +175,6 @@ def calibration_observations(actor: ActorMLP, env_cfg, episodes_per_scenario: in
     """Observations of the float policy driving every evaluation scenario, on seeds that are
     neither training nor suite seeds, in the ``domains`` of :data:`CALIBRATION_DOMAINS`
     (default :data:`DEFAULT_CALIBRATION_DOMAINS`)."""
-    from sonarfollow.envs.sonar_follow import SonarFollowEnv
-
     domains = DEFAULT_CALIBRATION_DOMAINS if domains is None else domains
     if domains not in CALIBRATION_DOMAINS:
         raise ValueError(f"calibration domains {domains!r}: one of {', '.join(CALIBRATION_DOMAINS)}")
@@ -186,14 +184,22 @@ def calibration_observations(actor: ActorMLP, env_cfg, episodes_per_scenario: in
     if domains != "config":
         on = domains == "randomized"
         env_cfg = env_cfg.model_copy(update={"randomization": env_cfg.randomization.model_copy(update={"enabled": on})})
+    return rollout_observations(actor.act, env_cfg, seed, episodes_per_scenario)
+
+
+def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1) -> np.ndarray:
+    """Observations of ``policy`` (obs → duty) driving every scenario of ``env_cfg`` in closed
+    loop, scenario i episode k on seed ``seed_base + 100·i + k``."""
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
     env = SonarFollowEnv(env_cfg)
     out = []
     for i, sc in enumerate(env_cfg.episode.scenarios):
         for k in range(episodes_per_scenario):
-            obs, _ = env.reset(seed=seed + 100 * i + k, options={"scenario": sc})
+            obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
             done = False
             while not done:
                 out.append(obs)
-                obs, _, term, trunc, _ = env.step(actor.act(obs))
+                obs, _, term, trunc, _ = env.step(policy(obs))
                 done = term or trunc
     return np.asarray(out, dtype=np.float32)
