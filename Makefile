@@ -11,19 +11,21 @@ CORE_STAMP := $(VENV)/.core
 
 .PHONY: run quick test bench firmware deps venv core clean
 
-run: venv core deps       ## the whole job: baseline, train, evaluate, export, firmware in the loop
+run: deps venv core       ## the whole job: baseline, train, evaluate, export, firmware in the loop
 	$(BIN)/sonarfollow run $(ARGS)
 
-quick: venv core deps     ## the whole job with tiny budgets (< 3 min)
+quick: deps venv core     ## the whole job with tiny budgets (< 3 min)
 	$(BIN)/sonarfollow run --quick $(ARGS)
 
-test: venv core deps      ## the test suite (the compiled core required: its tests must not skip here)
+test: deps venv core      ## the test suite (the compiled core required: its tests must not skip here)
 	SONARFOLLOW_CORE=compiled $(BIN)/python -m pytest $(ARGS)
 
 bench: venv core
 	$(BIN)/sonarfollow bench
 
-core: $(CORE_STAMP)       ## the compiled physics core (pip install -e builds it too; this rebuilds it after an edit)
+core:                     ## the compiled physics core (pip install -e builds it too; this rebuilds it after an edit)
+	@ls envs/_core*.so >/dev/null 2>&1 || rm -f $(CORE_STAMP)   # a deleted build is rebuilt
+	@$(MAKE) --no-print-directory $(CORE_STAMP)
 
 $(CORE_STAMP): $(STAMP) envs/_core.c envs/_sonar.c envs/_core.h envs/core.py setup.py
 	$(BIN)/python setup.py -q build_ext --inplace

@@ -41,7 +41,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, Field, field_validator, model_validator
 
-from sonarfollow.agents.train import DEFAULT_TRAIN_CONFIG, TRAIN_SCHEMA_VERSION, TrainConfig, penalties, score
+from sonarfollow.agents.train import DEFAULT_TRAIN_CONFIG, TRAIN_SCHEMA_VERSION, TrainConfig, penalties, rms_or_worst, score
 from sonarfollow.envs import ENV_ID
 from sonarfollow.config import ConfigError, StrictModel, config_path, deep_merge, read_yaml, strip_version, validate
 from sonarfollow.envs.config import ENV_SCHEMA_VERSION, EnvConfig
@@ -314,7 +314,8 @@ def objective_value(summary: dict, metric: str) -> float:
     penalties: ``train.score`` itself for ``score``."""
     if metric == "score":
         return score(summary)
-    return METRIC_SIGN[metric] * summary[metric] + penalties(summary)
+    value = rms_or_worst(summary) if metric == "rms_gap_m" else summary[metric]
+    return METRIC_SIGN[metric] * value + penalties(summary)
 
 
 def validation_objective(model: str | Path, env_cfg: EnvConfig, seeds: int, metric: str) -> tuple[float, dict]:

@@ -225,8 +225,12 @@ def score(summary: dict) -> float:
     the README the old score (−RMS with penalties relative to the S-path controller) kept
     checkpoints that lose the leader in 33–41 % of the suite's episodes where the final ones of
     the same runs lose it in 4–31 %. The rates are bounded and count every episode alike."""
-    rms = summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
-    return summary["in_band"] - rms + penalties(summary)
+    return summary["in_band"] - rms_or_worst(summary) + penalties(summary)
+
+
+def rms_or_worst(summary: dict) -> float:
+    """The RMS gap error, or 5 m where it is undefined (the leader never in the beam)."""
+    return summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------

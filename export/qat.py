@@ -20,14 +20,15 @@ policy:
   :func:`quantize` chooses them. The clip points (one per hidden unit) are kept fixed: those of
   the clip-point search (export/scale_search.py) on the float policy's rollouts.
 * The objective is distillation with DAgger (:func:`qat_finetune`): the float actor labels
-  every observation; round 0 fits the fake-quant actor to the float policy's own closed-loop
-  rollouts, each further round rolls out the current *int8* policy (closed loop, the integer
-  reference driving), adds what it visited, labelled by the float actor, and fits again.
+  every observation; each round rolls out the current *int8* policy (closed loop, the integer
+  reference driving; post-training quantisation in the first round), adds what it visited to
+  the float policy's own closed-loop rollouts, labelled by the float actor, and fits again.
   Rollouts run in the env config the policy was trained with (its domain randomisation), on
   seeds apart from training (< 900,000), calibration (900,000+), validation and the suite.
   Every round's int8 policy is scored on the observations *it* visits on fresh seeds before
   they are fitted (its on-policy duty error); the best round wins, round 0 being plain PTQ with
-  the same clip points, so QAT never returns a model worse than PTQ by that measure.
+  the same clip points and calibrated in the same (training) world, so QAT never returns a
+  model worse than that PTQ by that measure (``int8-ptq`` calibrates in the evaluation world).
 
 Deterministic: seeded from one seed, float64, torch on one thread.
 """
@@ -59,12 +60,14 @@ The residue is policies whose closed loop turns on one LSB of output (``leaving_
 
 @dataclass(frozen=True)
 class QATConfig:
-    """The fine-tuning's budget and optimiser (defaults: ≈ 30 s of CPU for a 12-16-16-2 actor)."""
+    """The fine-tuning's budget and optimiser (defaults: ≈ 16 s of CPU for a 12-16-16-2 actor)."""
 
     rounds: int = 4
-    """DAgger rounds after the first fit (each: roll out the int8 policy, add, refit)."""
+    """DAgger rounds, each: roll out the current int8 policy (the post-training one first), add
+    what it visited to the float policy's rollouts, refit; the int8 policy after the last fit is
+    rolled out and scored too. At most 5, so the rounds' seeds stay below the held-out ones."""
     episodes_per_scenario: int = 1
-    """Int8-policy episodes per scenario and round."""
+    """Int8-policy episodes per scenario and round (at most 99: seeds step by 100 a scenario)."""
     epochs: int = 20
     """Passes over the aggregated data per round."""
     batch_size: int = 256
@@ -86,6 +89,10 @@ class QATConfig:
             raise ValueError(f"QAT seed must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.search_clip_points, bool):
             raise ValueError(f"QAT search_clip_points must be true or false, got {self.search_clip_points!r}")
+        if self.rounds > (HELD_OUT_SEED_BASE - QAT_SEED_BASE) // 10_000 - 1:
+            raise ValueError(f"QAT rounds must be at most 5 (their seeds reach the held-out ones), got {self.rounds}")
+        if self.episodes_per_scenario > 99:
+            raise ValueError(f"QAT episodes_per_scenario must be at most 99, got {self.episodes_per_scenario}")
         lr = self.learning_rate
         if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr <= 1:
             raise ValueError(f"QAT learning_rate must be in (0, 1], got {lr!r}")
@@ -292,6 +299,8 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
             calib_obs = calibration_observations(actor, train_env_cfg)
         if act_max is None:
             act_max = search_clip_points(actor, spec, calib_obs)
+        if cfg.max_rows < len(calib_obs):
+            raise ValueError(f"QAT max_rows {cfg.max_rows} is below the {len(calib_obs)} calibration rows it keeps")
         fq = FakeQuantActor(actor, spec, act_max)
         rng = np.random.default_rng(cfg.seed)
         obs = np.asarray(calib_obs, np.float32)

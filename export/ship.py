@@ -19,6 +19,9 @@ def ship(run_dir: str | Path) -> Path:
     header from it."""
     run = Path(run_dir)
     model = resolve_model(run)
+    for need in ("meta.json", "config.yaml"):  # everything read before anything is replaced
+        if not (run / need).is_file():
+            raise FileNotFoundError(f"{run}: not a training run folder (no {need})")
     meta = json.loads((run / "meta.json").read_text())
     dest = DEFAULT_MODEL.parent
     dest.mkdir(parents=True, exist_ok=True)
@@ -36,7 +39,9 @@ def ship(run_dir: str | Path) -> Path:
         if "seeds" in st:  # a record of every seed trained beside the shipped one
             record["all_seeds"] = st["seeds"]["result"]
             record["training"] = st["train"]["result"].get("seeds")
-    (dest / "record.json").write_text(json.dumps(record, indent=2) + "\n")
+    tmp = dest / "record.json.tmp"
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(dest / "record.json")
     # the run's config beside the model, as in a run folder: what QAT reads the training world from
     tmp = dest / "config.yaml.tmp"
     shutil.copyfile(run / "config.yaml", tmp)

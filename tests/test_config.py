@@ -54,3 +54,27 @@ def test_a_key_left_over_after_migration_is_named():
     v1["sonar"]["cone_degrees"] = 15
     with pytest.raises(ConfigError, match=r"sonar\.cone_degrees: unknown key"):
         env_config_from_saved(v1, "old")
+
+
+def _committed(folder: str) -> list[Path]:
+    return sorted((ROOT / "configs" / folder).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", _committed("env") + _committed("train") + _committed("run") + _committed("sweep"),
+                         ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_committed_config_loads(path):
+    """What the README tells users to run must at least parse and validate."""
+    from sonarfollow.agents.pipeline import RunConfig
+    from sonarfollow.agents.sweep import load_sweep
+    from sonarfollow.agents.train import load_train_config
+    from sonarfollow.config import read_yaml, validate
+
+    kind = path.parent.name
+    if kind == "env":
+        load_env_config(path)
+    elif kind == "train":
+        load_train_config(path)
+    elif kind == "run":
+        validate(RunConfig, read_yaml(path), str(path))
+    else:
+        load_sweep(path)

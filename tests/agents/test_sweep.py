@@ -87,6 +87,8 @@ def test_objective_carries_model_selections_penalties():
     assert sw.objective_value(crash, "score") == score(crash) == pytest.approx(0.6 - 0.05 - 0.5 - 2 * 0.2)
     assert sw.objective_value(clean, "in_band") == pytest.approx(0.6 - 0.4)
     assert sw.objective_value(clean, "rms_gap_m") == pytest.approx(-0.05 - 0.4)
+    never_seen = {**clean, "rms_gap_m": float("nan"), "lost_rate": 1.0}  # no step in the beam
+    assert sw.objective_value(never_seen, "rms_gap_m") == pytest.approx(-5.0 - 1.0)
     # a crash costs the same under every metric: 2 per collision rate, 1 per lost rate
     for metric in ("rms_gap_m", "in_band", "dduty", "energy_j"):
         cost = sw.objective_value(clean, metric) - sw.objective_value(crash, metric)

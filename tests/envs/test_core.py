@@ -2,6 +2,7 @@
 the same results, bit for bit (signed zeros included), on random params, states, duties and
 velocities; the loader's choice, its one warning and its errors."""
 
+import os
 import math
 import struct
 import warnings
@@ -13,7 +14,7 @@ from sonarfollow.envs import core, robot
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.world import World
 
-needs_core = pytest.mark.skipif(core.compiled is None,
+needs_core = pytest.mark.skipif(core.compiled is None and os.environ.get(core.CORE_ENV) != "compiled",  # make test
                                 reason=f"the compiled core sonarfollow.envs._core is {core.ERROR} "
                                        "(make core builds it)")
 

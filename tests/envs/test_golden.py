@@ -3,6 +3,7 @@ every observation, reward, pose, velocity and energy bit for bit, on every case.
 
 import dataclasses
 import json
+import os
 import math
 
 import pytest
@@ -18,8 +19,9 @@ def test_every_case_has_a_recording():
     assert sorted(RECORDED) == sorted(CASES)
 
 
-CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
-    core.compiled is None, reason=f"the compiled core is {core.ERROR} (make core builds it)"))]
+CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(  # make test requires it: no skip there
+    core.compiled is None and os.environ.get(core.CORE_ENV) != "compiled",
+    reason=f"the compiled core is {core.ERROR} (make core builds it)"))]
 
 
 @pytest.mark.parametrize("which", CORES)
