@@ -25,7 +25,12 @@ def robust_config(cfg: EnvConfig, path: str | Path = RANDOMIZED_ENV_CONFIG) -> E
     return cfg.model_copy(update={"randomization": validate(RandomizationConfig, merged, str(path))})
 
 
+def with_randomization(cfg: EnvConfig, enabled: bool) -> EnvConfig:
+    """``cfg`` with its own randomisation ranges switched on or off, all else as it is."""
+    return cfg.model_copy(update={"randomization": cfg.randomization.model_copy(update={"enabled": enabled})})
+
+
 def nominal_config(cfg: EnvConfig) -> EnvConfig:
     """``cfg`` with randomisation off: the nominal world of the suite, with ``cfg``'s
     observation, rewards and everything else."""
-    return cfg.model_copy(update={"randomization": cfg.randomization.model_copy(update={"enabled": False})})
+    return with_randomization(cfg, False)

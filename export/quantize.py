@@ -182,8 +182,9 @@ def calibration_observations(actor: ActorMLP, env_cfg, episodes_per_scenario: in
         return np.concatenate([calibration_observations(actor, env_cfg, episodes_per_scenario, seed, d)
                                for d in ("nominal", "randomized")])
     if domains != "config":
-        on = domains == "randomized"
-        env_cfg = env_cfg.model_copy(update={"randomization": env_cfg.randomization.model_copy(update={"enabled": on})})
+        from sonarfollow.envs.robustness import with_randomization
+
+        env_cfg = with_randomization(env_cfg, domains == "randomized")
     return rollout_observations(actor.act, env_cfg, seed, episodes_per_scenario)
 
 

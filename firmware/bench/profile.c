@@ -7,7 +7,6 @@
  * Built and run by export/avrbench.py (python -m sonarfollow.export.avrbench --profile). */
 #include <avr/interrupt.h>
 #include <avr/io.h>
-#include <avr/sleep.h>
 #include <stdint.h>
 
 #include "sf_bench_inputs.h"
@@ -58,8 +57,6 @@ int main(void)
         }
         put('\n');
     }
-    put('D');
-    put('\n');
-    sleep_mode(); /* interrupts off: simavr ends the run */
+    bench_io_done();
     return 0;
 }

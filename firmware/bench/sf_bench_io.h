@@ -5,6 +5,7 @@
 
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 #include <stdint.h>
 
 static void put(char c)
@@ -40,6 +41,14 @@ static void bench_io_init(void)
     UCSR0B = (uint8_t)(1u << TXEN0);
     TCCR1A = 0;
     TCCR1B = (uint8_t)(1u << CS10);
+}
+
+/* the end marker, then sleep with interrupts off: simavr ends the run */
+static void bench_io_done(void)
+{
+    put('D');
+    put('\n');
+    sleep_mode();
 }
 
 #endif

@@ -79,6 +79,15 @@ def test_replay_proves_the_robot_ran_the_exported_policy(monitored_run, policy_e
     assert other.returncode == 1 and f"model={model_crc32(q):08x}" in other.stdout and "NOT PROVEN" in other.stdout
 
 
+def _write_log(rows: list[dict], path):
+    """A monitor log with these rows (edited copies of a real one)."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
 def test_one_changed_command_in_the_log_is_caught(monitored_run, policy_export, tmp_path):
     log, _, _ = monitored_run
     q, header = policy_export
@@ -86,11 +95,7 @@ def test_one_changed_command_in_the_log_is_caught(monitored_run, policy_export, 
         rows = list(csv.DictReader(f))
     k = next(i for i, r in enumerate(rows) if r["kind"] == "T" and r["mode"] == "0" and int(r["seq"]) > 30)
     rows[k]["pwm_l"] = str(int(rows[k]["pwm_l"]) + 1)
-    bad = tmp_path / "bad.csv"
-    with open(bad, "w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    bad = _write_log(rows, tmp_path / "bad.csv")
     res = replay(read_log(bad), load_header_model(header))
     assert not res.ok and len(res.mismatches) == 1 and f"seq {rows[k]['seq']}" in res.mismatches[0]
     assert res.equal == res.checked - 1
@@ -103,11 +108,7 @@ def test_a_gap_in_the_log_is_not_counted_as_proof(monitored_run, policy_export, 
         rows = list(csv.DictReader(f))
     t = [i for i, r in enumerate(rows) if r["kind"] == "T"]
     del rows[t[40]:t[42]]  # two lines lost on the wire
-    cut = tmp_path / "cut.csv"
-    with open(cut, "w", newline="") as f:
-        w = csv.DictWriter(f, COLUMNS)
-        w.writeheader()
-        w.writerows(rows)
+    cut = _write_log(rows, tmp_path / "cut.csv")
     res = replay(read_log(cut), load_header_model(header))
     from sonarfollow.agents.telemetry import _resync_periods
 
