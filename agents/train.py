@@ -63,6 +63,10 @@ class PolicyConfig(StrictModel):
 
 class PPOParams(StrictModel):
     learning_rate: float = Field(gt=0)
+    learning_rate_final: Optional[float] = Field(default=None, gt=0)
+    """Anneal the learning rate linearly from ``learning_rate`` at the first step to this at
+    ``total_timesteps`` (SB3's ``LinearSchedule``; a resumed run continues on the same line).
+    None: constant."""
     n_steps: int = Field(ge=8)
     batch_size: int = Field(ge=8)
     n_epochs: int = Field(ge=1)
@@ -123,6 +127,16 @@ def _train_v1_to_v2(data: dict) -> dict:
 
 
 TRAIN_MIGRATIONS = {1: _train_v1_to_v2}
+
+
+def ppo_kwargs(p: PPOParams) -> dict:
+    """SB3 ``PPO`` keyword arguments of the config (the schedule built from its two rates)."""
+    kw = p.model_dump(exclude={"learning_rate_final"})
+    if p.learning_rate_final is not None:
+        from stable_baselines3.common.utils import LinearSchedule
+
+        kw["learning_rate"] = LinearSchedule(p.learning_rate, p.learning_rate_final, 1.0)
+    return kw
 
 
 def load_train_config(path: str | Path | None = None, overrides: dict | None = None) -> TrainConfig:
@@ -445,7 +459,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                 policy = AsymmetricActorCriticPolicy
                 policy_kwargs["n_actor_inputs"] = SonarFollowEnv(env_cfg).observation_space.shape[0]
             model = PPO(policy, venv, seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=str(run_dir / "tb"),
-                        policy_kwargs=policy_kwargs, **p.model_dump())
+                        policy_kwargs=policy_kwargs, **ppo_kwargs(p))
             if cfg.behaviour_cloning.enabled:
                 bc = cfg.behaviour_cloning
                 obs, act = collect_s_path(env_cfg, bc.episodes, cfg.seed)

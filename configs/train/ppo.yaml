@@ -11,6 +11,7 @@ policy:
   asymmetric: true           # the critic also sees privileged state (true gap, bearing, leader velocity, echoes)
 ppo:
   learning_rate: 0.00003
+  learning_rate_final: 0.000003  # linear anneal to 10 % by total_timesteps (null: constant)
   n_steps: 512
   batch_size: 512
   n_epochs: 5

@@ -133,3 +133,22 @@ def test_the_runs_report_evaluates_the_nominal_suite_even_after_randomised_train
     assert cfg.randomization.enabled
     tr.report(run, cfg, 1, workers=1)
     assert seen == [False, False]  # the policy and the S-path controller, both nominal
+
+
+def test_learning_rate_anneals_linearly_to_its_final_value(tmp_path, short_env):
+    from stable_baselines3 import PPO
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    over = {**TINY, "env_config": short_env, "ppo": {**TINY["ppo"], "n_steps": 64, "batch_size": 64,
+                                                           "learning_rate": 1e-3, "learning_rate_final": 1e-4}}
+    run = tr.train(overrides=over, runs_dir=tmp_path / "runs", final_eval=False)
+    model = PPO.load(run / "final_model.zip", device="cpu")
+    assert model.lr_schedule(1.0) == pytest.approx(1e-3) and model.lr_schedule(0.0) == pytest.approx(1e-4)
+    (events,) = list((run / "tb").rglob("events.*"))
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    logged = [e.value for e in acc.Scalars("train/learning_rate")]
+    assert len(logged) >= 3 and all(b < a for a, b in zip(logged, logged[1:]))  # falls every update
+    assert 1e-4 < logged[-1] < 1e-3
+    constant = tr.ppo_kwargs(tr.load_train_config(overrides={"ppo": {"learning_rate_final": None}}).ppo)["learning_rate"]
+    assert isinstance(constant, float)  # null keeps SB3's constant rate
