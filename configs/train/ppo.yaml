@@ -1,7 +1,7 @@
 # PPO on SonarFollow-v0 (stable-baselines3). `sonarfollow train --config configs/train/ppo.yaml`
 schema_version: 2            # of this file's layout; run folders of older versions are migrated on --resume
 seed: 0                      # 0..399; every seed of the run derives from it
-total_timesteps: 1200000
+total_timesteps: 2000000
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: configs/env/randomized.yaml  # partial YAML over configs/env/default.yaml (null: the nominal world); randomised by default
 policy:
@@ -11,7 +11,7 @@ policy:
   asymmetric: true           # the critic also sees privileged state (true gap, bearing, leader velocity, echoes)
 ppo:
   learning_rate: 0.00003
-  learning_rate_final: 0.000003  # linear anneal to 10 % by total_timesteps (null: constant)
+  learning_rate_final: null   # anneal linearly to this by total_timesteps (null: constant; 3e-6 slowed seed 0: best 0.03 vs 0.15)
   n_steps: 512
   batch_size: 512
   n_epochs: 5

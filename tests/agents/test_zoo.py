@@ -17,11 +17,11 @@ def test_zoo_file_matches_the_training_config():
     """One set of PPO settings: the Zoo's file says what configs/train/ppo.yaml says."""
     import torch
 
-    from sonarfollow.agents.train import load_train_config
+    from sonarfollow.agents.train import load_train_config, ppo_kwargs
 
     zoo = yaml.safe_load(ZOO_CONF.read_text())["SonarFollow-v0"]
     cfg = load_train_config()
-    for k, v in cfg.ppo.model_dump().items():
+    for k, v in ppo_kwargs(cfg.ppo).items():  # SB3's arguments (a constant rate: the Zoo file's float)
         assert zoo[k] == v, k
     assert zoo["n_envs"] == cfg.n_envs and zoo["n_timesteps"] == cfg.total_timesteps and zoo["normalize"] is False
     kw = eval(zoo["policy_kwargs"], {"nn": torch.nn})  # as the Zoo evaluates it
