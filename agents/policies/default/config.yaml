@@ -1,7 +1,7 @@
 train:
   schema_version: 2
-  seed: 1
-  total_timesteps: 1200000
+  seed: 2
+  total_timesteps: 2000000
   n_envs: 8
   vec_env: batched
   env_config: configs/env/randomized.yaml
@@ -16,6 +16,7 @@ train:
     asymmetric: true
   ppo:
     learning_rate: 3.0e-05
+    learning_rate_final: null
     n_steps: 512
     batch_size: 512
     n_epochs: 5
