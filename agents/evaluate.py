@@ -246,12 +246,15 @@ def _worker_episode(job: tuple[str, int]) -> Episode:
 
 def run_suite(agent_spec: str, env_cfg: EnvConfig, seeds: int = DEFAULT_SEEDS, workers: int | None = None,
               agent_kw: dict | None = None, progress: bool = True, desc: str | None = None,
-              robustness: bool = False) -> list[Episode]:
+              robustness: bool = False, seed_base: int | None = None) -> list[Episode]:
     """Run every (scenario, seed) of the suite; results in suite order whatever the workers.
-    ``robustness``: in seeded randomised worlds, on the robustness seeds."""
+    ``robustness``: in seeded randomised worlds, on the robustness seeds. ``seed_base``: other
+    seeds instead (``VALIDATION_SEED_BASE``: to choose between models or configs without the suite)."""
     if robustness:
         env_cfg = robust_config(env_cfg)
-    jobs = suite(env_cfg, seeds, ROBUSTNESS_SEED_BASE if robustness else EVAL_SEED_BASE)
+    if seed_base is None:
+        seed_base = ROBUSTNESS_SEED_BASE if robustness else EVAL_SEED_BASE
+    jobs = suite(env_cfg, seeds, seed_base)
     agent_kw = agent_kw or {}
     workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else workers
     parallel = workers > 1 and len(jobs) >= 8

@@ -107,6 +107,9 @@ class TrainConfig(StrictModel):
     pipes; 1.3–1.6x faster for 8 envs on 2 cores) or ``subproc`` (SB3's SubprocVecEnv, one
     process per env). The same envs, seeds and trajectories: the same trained model bit for bit."""
     env_config: str | None = None
+    env_overrides: dict = {}
+    """A partial env config applied over ``env_config`` for training only (the robustness suite
+    and validation keep theirs), e.g. ``randomization: {nominal_prob: 0.25}``."""
     policy: PolicyConfig
     ppo: PPOParams
     behaviour_cloning: BCConfig
@@ -416,7 +419,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         meta = _read_json(run_dir / "meta.json")
     else:
         cfg = load_train_config(config, overrides)  # validated before anything is built
-        env_cfg = load_env_config(config_path(cfg.env_config) if cfg.env_config else None)
+        env_cfg = load_env_config(config_path(cfg.env_config) if cfg.env_config else None, cfg.env_overrides or None)
         stem = Path(config or DEFAULT_TRAIN_CONFIG).stem
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = new_run_dir(Path(runs_dir), f"{ENV_ID}__{stem}__{cfg.seed}__{stamp}")

@@ -305,6 +305,10 @@ class RangeConfig(_Model):
 class RandomizationConfig(_Model):
     enabled: StrictBool
     ranges: RangeConfig
+    nominal_prob: float = _in(0.0, 1.0, default=0.0)
+    """With randomisation on, the odds that an episode runs the nominal world all the same (every
+    range at its configured value, no latency jitter): a mix that keeps the nominal task in
+    training. The episode's draws are made either way, so the rest of its stream is unchanged."""
 
 
 class EpisodeConfig(_Model):

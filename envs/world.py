@@ -113,6 +113,8 @@ class Randomized:
     max_incidence_deg: float = 20.0
     corner_echo_range_m: float = 1.0
     sonar_noise_std_m: float = 0.0
+    nominal: bool = True
+    """The configured world (randomisation off, or a nominal episode of the mix): no latency jitter."""
     mount_yaw_rad: tuple[float, float] = (0.0, 0.0)
     """Per module (left, right): yaw error of the mounting [rad]."""
     mount_offset_m: float = 0.0
@@ -134,12 +136,16 @@ def draw_randomization(cfg: EnvConfig, rng: np.random.Generator) -> Randomized:
     r = cfg.randomization.ranges
     u = rng.uniform(-1.0, 1.0, size=13).tolist()  # Python floats: numpy scalars are slow in the hot loop
     v = rng.uniform(0.0, 1.0, size=6).tolist()
+    noise_std, temperature = float(rng.uniform(*r.sonar_noise_std_m)), float(rng.uniform(*r.temperature_c))
+    if cfg.randomization.nominal_prob > 0.0 and rng.uniform() < cfg.randomization.nominal_prob:
+        return base  # this episode in the nominal world (one draw more, only when the mix is on)
 
     def interval(iv, nominal, x):
         return nominal if iv is None else iv[0] + (iv[1] - iv[0]) * x
 
     k, rs = mc.side_constant_scale, mc.side_resistance_scale
     return Randomized(
+        nominal=False,
         mass_scale=1.0 + r.mass_frac * u[0],
         friction_scale=1.0 + r.friction_frac * u[1],
         traction_scale=1.0 + r.traction_frac * u[2],
@@ -154,10 +160,10 @@ def draw_randomization(cfg: EnvConfig, rng: np.random.Generator) -> Randomized:
         beam_scale=1.0 + r.beam_width_frac * u[12],
         max_incidence_deg=interval(r.max_incidence_deg, cfg.sonar.max_incidence_deg, v[4]),
         corner_echo_range_m=interval(r.corner_echo_range_m, cfg.sonar.corner_echo_range_m, v[5]),
-        sonar_noise_std_m=float(rng.uniform(*r.sonar_noise_std_m)),
+        sonar_noise_std_m=noise_std,
         mount_yaw_rad=(math.radians(r.mount_yaw_deg * u[9]), math.radians(r.mount_yaw_deg * u[10])),
         mount_offset_m=r.mount_offset_m * u[11],
-        temperature_c=float(rng.uniform(*r.temperature_c)),
+        temperature_c=temperature,
     )
 
 
@@ -181,7 +187,7 @@ class World:
         self.substeps = cfg.timing.substeps
         self.delay_substeps = cfg.timing.delay_substeps
         rr = cfg.randomization
-        self._delay_range = (rr.ranges.actuation_delay_s if rr.enabled else None)
+        self._delay_range = (rr.ranges.actuation_delay_s if rr.enabled and not p.nominal else None)
         self.duty = (0.0, 0.0)
         """The duties the motors have now (the last command, once its delay has passed)."""
         self.t = 0.0

@@ -152,3 +152,14 @@ def test_learning_rate_anneals_linearly_to_its_final_value(tmp_path, short_env):
     assert 1e-4 < logged[-1] < 1e-3
     constant = tr.ppo_kwargs(tr.load_train_config(overrides={"ppo": {"learning_rate_final": None}}).ppo)["learning_rate"]
     assert isinstance(constant, float)  # null keeps SB3's constant rate
+
+
+def test_env_overrides_shape_the_training_world_only(tmp_path, short_env):
+    over = {**TINY, "env_config": short_env, "env_overrides": {"randomization": {"nominal_prob": 0.5}}}
+    run = tr.train(overrides=over, runs_dir=tmp_path / "runs", final_eval=False)
+    saved = yaml.safe_load((run / "config.yaml").read_text())
+    assert saved["env"]["randomization"]["nominal_prob"] == 0.5 and saved["env"]["episode"]["duration_s"] == 2.0
+    with pytest.raises(ConfigError, match=r"randomization\.nominal_prb"):
+        tr.train(overrides={**TINY, "env_overrides": {"randomization": {"nominal_prb": 0.5}}},
+                 runs_dir=tmp_path / "bad", final_eval=False)
+    assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # nothing half-written

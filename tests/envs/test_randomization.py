@@ -35,6 +35,24 @@ def test_draws_stay_within_the_documented_ranges():
         assert all(abs(y) <= math.radians(r.mount_yaw_deg) for y in p.mount_yaw_rad)
 
 
+def test_the_nominal_mix_runs_that_share_of_episodes_in_the_nominal_world():
+    cfg = load_env_config(RANDOMIZED)
+    nominal = draw_randomization(load_env_config(), np.random.default_rng(0))
+    mixed = load_env_config(RANDOMIZED, {"randomization": {"nominal_prob": 0.25}})
+    draws = [draw_randomization(mixed, np.random.default_rng(seed)) for seed in range(400)]
+    plain = [d for d in draws if d.nominal]
+    assert 70 <= len(plain) <= 130  # 100 expected (binomial sd 8.7)
+    assert all(d == nominal for d in plain)
+    for seed, d in enumerate(draws):  # the others are the same draws as without the mix
+        if not d.nominal:
+            assert d == draw_randomization(cfg, np.random.default_rng(seed))
+    seed = next(i for i, d in enumerate(draws) if d.nominal)
+    assert World(mixed, np.random.default_rng(seed), "cruise")._delay_range is None  # no latency jitter either
+    assert World(cfg, np.random.default_rng(seed), "cruise")._delay_range is not None
+    assert all(draw_randomization(load_env_config(RANDOMIZED, {"randomization": {"nominal_prob": 1.0}}),
+                                  np.random.default_rng(s)).nominal for s in range(20))
+
+
 def _steady(cfg, seed, duties, seconds=3.0):
     w = World(cfg, np.random.default_rng(seed), "cruise")
     w.place_leader(500.0, 500.0)
