@@ -41,21 +41,16 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 }
 
 #ifdef __AVR__
-/* A whole layer in assembly (file-scope, so arduino-mk needs no .S rule; avr-gcc's calling
- * convention: y r25:24, w r23:22, x r21:20, n_in r18, n_out r16, rec r15:14, out16 r12;
- * r2-r17 and Y saved): the sum of the inputs (the offset-binary correction -128 * sum x), then
- * per group of rows the dot products in registers, started from that correction (SRAM, lds),
- * then per row the requantisation subroutine on the accumulator moved into V: bias from the
- * row record, shift, saturation, store through Y. Z walks the weights; during a group's
- * requantisation X keeps the weight pointer and Z walks the records. The rows of a group are
- * assigned to accumulators so that the group's first row is already in V. r25 is zero. */
-void sf_layer_u8(void *y, const uint8_t *w, const uint8_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                 uint8_t out16);
-void sf_layer_i16(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                  uint8_t out16);
-void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                   uint8_t out16);
-
+/* A whole layer in assembly, entered as the sf_dense_* functions themselves (file-scope, so
+ * arduino-mk needs no .S rule; avr-gcc's calling convention: l r25:24, x r23:22, y r21:20; r2-r17
+ * and Y saved; the layer table lives in SRAM): each pair of entries sets T for an int16 (PWM)
+ * output, loads the layer (weights, records, sizes) and shares one body: the sum of the inputs
+ * (the offset-binary correction -128 * sum x), then per group of rows the dot products in
+ * registers, started from that correction (SRAM, lds), then per row the requantisation
+ * subroutine on the accumulator moved into V: bias from the row record, shift, saturation,
+ * store through Y. Z walks the weights; during a group's requantisation X keeps the weight
+ * pointer and Z walks the records. The rows of a group are assigned to accumulators so that the
+ * group's first row is already in V. r25 is zero. */
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
     SF_S(push r2) SF_S(push r3) SF_S(push r4) SF_S(push r5) SF_S(push r6) SF_S(push r7) SF_S(push r8)            \
@@ -65,6 +60,13 @@ void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, ui
     SF_S(pop r29) SF_S(pop r28) SF_S(pop r17) SF_S(pop r16) SF_S(pop r15) SF_S(pop r14) SF_S(pop r13)            \
     SF_S(pop r12) SF_S(pop r11) SF_S(pop r10) SF_S(pop r9) SF_S(pop r8) SF_S(pop r7) SF_S(pop r6) SF_S(pop r5)   \
     SF_S(pop r4) SF_S(pop r3) SF_S(pop r2)
+/* Two entries, T clear (uint8 output) and T set (int16 output), then the registers saved and the
+ * layer loaded: Y = y, Z = wu, rec into (rl, rh), n_in r18, n_out into nout, r21:r20 = x. */
+#define SF_ENTRY(u8out, i16out, start, rl, rh, nout)                                                          \
+    ".global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp start)          \
+    ".global " #i16out "\n\t.type " #i16out ", @function\n" #i16out ":\n\t" SF_S(set)                       \
+    #start ":\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(movw r26, r24) SF_S(ld r30, X+) SF_S(ld r31, X+)       \
+    SF_S(ld rl, X+) SF_S(ld rh, X+) SF_S(ld r18, X+) SF_S(ld nout, X) SF_S(movw r20, r22)
 /* uint8 input v = r22, weight r24: 24-bit acc (a, b, c) += w * v */
 #define SF_MAC8(a, b, c) SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25)
 /* int16 input offset to unsigned (lo r22, hi r23): 32-bit acc (a, b, c, d) += w * (hi:lo) */
@@ -155,10 +157,7 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
  * (needs 1 <= n_in < 128), r19 the rows left. */
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
 __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
-        ".global sf_layer_u8\n\t"
-        ".type sf_layer_u8, @function\n"
-        "sf_layer_u8:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(mov r19, r16) SF_S(movw r30, r22)
+        SF_ENTRY(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_start, r8, r9, r19)
         SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (24 bits) */
         SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23) /* two inputs an iteration */
@@ -191,7 +190,7 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Lu8_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_u8, .-sf_layer_u8\n\t"
+        ".size sf_dense_u8_i16, .-sf_dense_u8_i16\n\t"
         ".text\n");
 
 /* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
@@ -202,10 +201,8 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
     SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
     SF_S(add b, r0) SF_S(adc c, r1)
 __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
-        ".global sf_layer_i16s\n\t"
-        ".type sf_layer_i16s, @function\n"
-        "sf_layer_i16s:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(movw r30, r22) SF_S(clr r25) SF_S(mov r13, r18)
+        SF_ENTRY(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_start, r8, r9, r16)
+        SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (x signed), modulo 2^24 */
         SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
@@ -233,7 +230,7 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Li16s_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_i16s, .-sf_layer_i16s\n\t"
+        ".size sf_dense24_i16_i16, .-sf_dense24_i16_i16\n\t"
         ".text\n");
 
 /* int16 inputs: V = r14..r17 row 0, r10..r13 row 1, r6..r9 row 2, r2..r5 row 3; the record
@@ -243,11 +240,8 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
     SF_S(movw r26, r30) SF_S(lds r30, sf_mlp_rec) SF_S(lds r31, sf_mlp_rec + 1) __VA_ARGS__                       \
     SF_S(sts sf_mlp_rec, r30) SF_S(sts sf_mlp_rec + 1, r31) SF_S(movw r30, r26)
 __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
-        ".global sf_layer_i16\n\t"
-        ".type sf_layer_i16, @function\n"
-        "sf_layer_i16:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(bst r12, 0)
-        SF_S(movw r30, r22) SF_S(clr r25)
+        SF_ENTRY(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_start, r14, r15, r16)
+        SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(clr r25)
         /* -128 * sum x (x signed; the sum in 24 bits, the correction in 32) */
         SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
@@ -274,7 +268,7 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32))
         ".Li16_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_i16, .-sf_layer_i16\n\t"
+        ".size sf_dense_i16_i16, .-sf_dense_i16_i16\n\t"
         ".text\n");
 
 #else
@@ -379,19 +373,13 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
 #endif
 
 /* On the AVR the bounds are the ones the exporter emits (ReLU [0, 255], PWM [-255, 255];
- * export/cgen.py refuses others); the host build requantises to any [lo, hi]. */
-#ifdef __AVR__
-#define SF_DENSE(l, x, y, in16, out16)                                                                           \
-    ((in16) == 2   ? sf_layer_i16s((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)) \
-     : (in16) == 1 ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))  \
-                   : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
-#else
-#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16) != 0, (in16) != 1, (out16))
+ * export/cgen.py refuses others) and the sf_dense_* functions are the assembly entries above; the
+ * host build requantises to any [lo, hi]. */
+#ifndef __AVR__
+void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dense(l, x, y, 1, 0, 0); }
+void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 0, 1); }
+void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dense(l, x, y, 1, 1, 0); }
+void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 1, 1); }
+void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { dense(l, x, y, 0, 1, 0); }
+void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { dense(l, x, y, 0, 1, 1); }
 #endif
-
-void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 1, 0); }
-void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 1, 1); }
-void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 2, 0); }
-void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 2, 1); }
-void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { SF_DENSE(l, x, y, 0, 0); }
-void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { SF_DENSE(l, x, y, 0, 1); }
