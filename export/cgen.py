@@ -169,6 +169,16 @@ def multiplier(shift: np.ndarray, acc_bits: int) -> np.ndarray:
     return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
 
 
+def fast_constants(w: np.ndarray, b: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows without weights (:func:`constant_rows`) and shift 0 as shift 1 and bias 2b: the same
+    output, floor(2b / 2) = b, on the AVR kernel's inline requantisation path (shift 0 takes
+    its slow path)."""
+    s = np.asarray(shift, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    const = ~np.asarray(w).any(axis=1) & (s == 0)
+    return np.where(const, 1, s), np.where(const, 2 * b, b)
+
+
 def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
                 acc_bits: int | None = None) -> np.ndarray:
     """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each), as bytes; the
@@ -180,6 +190,7 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
+    s, b = fast_constants(w, b, s)
     kb = kernel_bias(w, b, int16_inputs).astype("<i4").view(np.uint8).reshape(-1, 4)
     n = REC_BYTES[acc_bits]
     rec = np.zeros((len(kb), n), dtype=np.uint8)

@@ -88,6 +88,17 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
  * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output: 0 if v < 0, 255 if it does not fit a byte; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
+/* one row's ReLU requantisation inline (the pair routine below): bias, s, m from the record;
+ * v < 0: 0 (to z); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a byte (to sat); 1 <= s <= 8:
+ * the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t. */
+#define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
+    SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
+    SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
+    SF_S(tst c) SF_S(brne sat) SF_S(tst r22) SF_S(breq w)                                                        \
+    SF_S(mul b, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul a, r23) SF_S(rjmp 2f)               \
+    "1:\n\t" SF_S(cpi r22, 17) SF_S(brsh w)                                                                    \
+    SF_S(mul c, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul b, r23)                              \
+    "2:\n\t" SF_S(add r22, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r22)
 __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".local sf_mlp_off\n"
         "sf_mlp_off: .skip 4\n\t"
@@ -135,6 +146,21 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lp_sat:\n\t" SF_S(sbrc r22, 7) SF_S(rjmp 3f) SF_S(ldi r24, 255) SF_S(clr r22) SF_S(rjmp .Lp_store)
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
+        /* the pair routine's rare paths of its first row (within a branch's reach) */
+        ".Lg2z0:\n\t" SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
+        ".Lg2s0:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t0)
+        ".Lg2w0:\n\t" SF_S(rcall .Lrq_core) SF_S(rjmp .Lg2n0)
+        ".Lg2pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp sf_rq24)
+        /* Two rows at once, V = (r14, r15, r16) and (r6, r7, r12), Z at the first's record: each
+         * row's ReLU requantisation inline, no call and no move per row; 0 < s <= 16, the common
+         * case, straight through (s <= 8: the window one byte lower, (r15, r14), once v < 2^16),
+         * s = 0 or s >= 17 by the core above; PWM (T) by sf_rq24 per row. */
+        ".Lg2:\n\t" SF_S(brts .Lg2pwm)
+        SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
+        ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
+        ".Lg2z1:\n\t" SF_S(st Y+, r25) SF_S(ret)
+        ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(st Y+, r22) SF_S(ret)
+        ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_core)
         ".text\n");
 
 /* its 32-bit entry, in a section of its own: linked only with the 32-bit int16 layer */
@@ -175,16 +201,15 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
         SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
+                        SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
         ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_S(movw r26, r20)
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
         ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
@@ -217,14 +242,13 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         SF_S(cp r26, r18) SF_S(breq 4f) SF_S(rjmp 1b) "4:\n\t"
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
+                        SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
         ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_S(movw r26, r20)
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
         ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
