@@ -148,5 +148,5 @@ def test_first_layer_accumulators_are_24_bits_when_every_row_fits(qmodel, tmp_pa
 
     wide = shift_sweep_model(8, (0, 1))
     assert acc24(qmodel) and not acc24(wide)
-    assert "sf_dense24_i16_u8(&sf_layers[0]" in render_header(qmodel, "t", "0", "m")
-    assert "sf_dense_i16_u8(&sf_layers[0]" in render_header(wide, "t", "0", "m")
+    assert "sf_mlp_forward3(sf_layers," in render_header(qmodel, "t", "0", "m")  # three layers in one call
+    assert "sf_mlp_forward3_32(sf_layers," in render_header(wide, "t", "0", "m")

@@ -60,13 +60,19 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
     SF_S(pop r29) SF_S(pop r28) SF_S(pop r17) SF_S(pop r16) SF_S(pop r15) SF_S(pop r14) SF_S(pop r13)            \
     SF_S(pop r12) SF_S(pop r11) SF_S(pop r10) SF_S(pop r9) SF_S(pop r8) SF_S(pop r7) SF_S(pop r6) SF_S(pop r5)   \
     SF_S(pop r4) SF_S(pop r3) SF_S(pop r2)
-/* Two entries, T clear (uint8 output) and T set (int16 output), then the registers saved and the
- * layer loaded: Y = y, Z = wu, rec into (rl, rh), n_in r18, n_out into nout, r21:r20 = x. */
-#define SF_ENTRY(u8out, i16out, start, rl, rh, nout)                                                          \
-    ".global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp start)          \
+/* Two C entries, T clear (uint8 output) and T set (int16 output), into the shared saving of
+ * the registers (.Lsf_enter), which calls the layer's body. A body takes l r25:24, x r23:22, y in
+ * Y, T, and returns the sum of its uint8 outputs in r21:r20 (the next layer's input sum: the
+ * chain sf_mlp_forward3 hands it on); it loads the layer: Z = wu, the records into (rl, rh),
+ * n_in r18, n_out into nout, x into SRAM (sf_mlp_x: each group starts X there). */
+#define SF_ENTRIES(u8out, i16out, body)                                                                       \
+    ".global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp 1f)             \
     ".global " #i16out "\n\t.type " #i16out ", @function\n" #i16out ":\n\t" SF_S(set)                       \
-    #start ":\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(movw r26, r24) SF_S(ld r30, X+) SF_S(ld r31, X+)       \
-    SF_S(ld rl, X+) SF_S(ld rh, X+) SF_S(ld r18, X+) SF_S(ld nout, X) SF_S(movw r20, r22)
+    "1:\n\t" SF_S(ldi r30, pm_lo8(body)) SF_S(ldi r31, pm_hi8(body)) SF_S(rjmp .Lsf_enter)
+#define SF_LOAD(rl, rh, nout)                                                                                  \
+    SF_S(movw r26, r24) SF_S(ld r30, X+) SF_S(ld r31, X+) SF_S(ld rl, X+) SF_S(ld rh, X+) SF_S(ld r18, X+)       \
+    SF_S(ld nout, X) SF_S(sts sf_mlp_x, r22) SF_S(sts sf_mlp_x + 1, r23)
+#define SF_XBASE SF_S(lds r26, sf_mlp_x) SF_S(lds r27, sf_mlp_x + 1)
 /* uint8 input v = r22, weight r24: 24-bit acc (a, b, c) += w * v */
 #define SF_MAC8(a, b, c) SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25)
 /* int16 input offset to unsigned (lo r22, hi r23): 32-bit acc (a, b, c, d) += w * (hi:lo) */
@@ -90,7 +96,8 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
 /* one row's ReLU requantisation inline (the pair routine below): bias, s, m from the record;
  * v < 0: 0 (to z); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a byte (to sat); 1 <= s <= 8:
- * the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t. */
+ * the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
+ * the byte to the output sum r21:r20. */
 #define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
     SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
     SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
@@ -98,14 +105,19 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
     SF_S(mul b, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul a, r23) SF_S(rjmp 2f)               \
     "1:\n\t" SF_S(cpi r22, 17) SF_S(brsh w)                                                                    \
     SF_S(mul c, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul b, r23)                              \
-    "2:\n\t" SF_S(add r22, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r22)
+    "2:\n\t" SF_S(add r22, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r22) SF_S(add r20, r22) SF_S(adc r21, r25)
 __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".local sf_mlp_off\n"
         "sf_mlp_off: .skip 4\n\t"
         ".section .bss.sf_mlp_rec,\"aw\",@nobits\n\t"
         ".local sf_mlp_rec\n"
         "sf_mlp_rec: .skip 2\n\t"
+        ".section .bss.sf_mlp_x,\"aw\",@nobits\n\t"
+        ".local sf_mlp_x\n"
+        "sf_mlp_x: .skip 2\n\t"
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
+        ".Lsf_enter:\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(icall)
+        ".Lsf_leave:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
         SF_S(lpm r22, Z+) SF_S(adc r16, r22) /* the bias's low 3 bytes: the sums are exact modulo 2^24 */
@@ -117,13 +129,14 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         SF_S(tst r16) SF_S(brne .Lrq_sat)
         SF_S(tst r22) SF_S(breq .Lrq_s0)
         SF_S(mul r15, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
-        SF_S(mul r14, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
-        ".Lrq_s0:\n\t" SF_S(tst r15) SF_S(brne .Lrq_sat) SF_S(st Y+, r14) SF_S(ret)
+        SF_S(mul r14, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(rjmp .Lrq_st)
+        ".Lrq_s0:\n\t" SF_S(tst r15) SF_S(brne .Lrq_sat) SF_S(mov r22, r14) SF_S(rjmp .Lrq_st)
         ".Lrq_q12:\n\t" SF_S(cpi r22, 17) SF_S(brsh .Lrq_q2)
         SF_S(mul r16, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
-        SF_S(mul r15, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
-        ".Lrq_q2:\n\t" SF_S(mul r16, r23) SF_S(st Y+, r1) SF_S(ret) /* v < 2^23: no saturation */
-        ".Lrq_sat:\n\t" SF_S(ldi r22, 255) SF_S(st Y+, r22) SF_S(ret)
+        SF_S(mul r15, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(rjmp .Lrq_st)
+        ".Lrq_q2:\n\t" SF_S(mul r16, r23) SF_S(mov r22, r1) SF_S(rjmp .Lrq_st) /* v < 2^23: no saturation */
+        ".Lrq_sat:\n\t" SF_S(ldi r22, 255)
+        ".Lrq_st:\n\t" SF_S(st Y+, r22) SF_S(add r20, r22) SF_S(adc r21, r25) SF_S(ret) /* and the output sum */
         ".Lrq_zero:\n\t" SF_S(st Y+, r25) SF_S(ret)
         /* PWM: u = the selected 16 bits (signed), floor(u * m / 256) = MULSU(u_hi, m) + hi(u_lo * m)
          * into r22:r24, then clamped */
@@ -159,7 +172,7 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
         ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
         ".Lg2z1:\n\t" SF_S(st Y+, r25) SF_S(ret)
-        ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(st Y+, r22) SF_S(ret)
+        ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t1)
         ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_core)
         ".text\n");
 
@@ -183,19 +196,23 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
  * (needs 1 <= n_in < 128), r19 the rows left. */
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
 __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
-        SF_ENTRY(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_start, r8, r9, r19)
-        SF_S(clr r25) SF_S(mov r13, r18)
+        SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
+        /* the body; .Lu8_bodys with the sum of the inputs given in r21:r20 */
+        ".Lu8_bodys:\n\t" SF_S(ldi r17, 1) SF_S(rjmp 1f)
+        ".Lu8_body:\n\t" SF_S(clr r17)
+        "1:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
+        SF_S(sbrc r17, 0) SF_S(rjmp 4f)
         /* -128 * sum x (24 bits) */
-        SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23) /* two inputs an iteration */
-        SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r22, X+)
-        "2:\n\t" SF_S(lsr r24) SF_S(breq 3f)
-        "1:\n\t" SF_S(ld r0, X+) SF_S(add r22, r0) SF_S(adc r23, r25) SF_S(ld r0, X+) SF_S(add r22, r0)
-        SF_S(adc r23, r25) SF_S(dec r24) SF_S(brne 1b)
-        "3:\n\t" SF_S(clr r24) SF_S(lsr r23) SF_S(ror r22) SF_S(ror r24)
-        SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r22) SF_S(sbc r17, r23)
+        SF_S(movw r26, r22) SF_S(mov r24, r18) SF_S(clr r20) SF_S(clr r21) /* two inputs an iteration */
+        SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r20, X+)
+        "2:\n\t" SF_S(lsr r24) SF_S(breq 4f)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r25) SF_S(ld r0, X+) SF_S(add r20, r0)
+        SF_S(adc r21, r25) SF_S(dec r24) SF_S(brne 1b)
+        "4:\n\t" SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
+        SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r20) SF_S(sbc r17, r21)
         SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
-        SF_S(add r18, r20)
-        ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(clr r20) SF_S(clr r21) SF_S(add r18, r22)
+        ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
@@ -204,17 +221,17 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
-        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_S(movw r26, r20)
+        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
-        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
-        ".Lu8_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
+        ".Lu8_done:\n\t" SF_S(ret)
         ".size sf_dense_u8_i16, .-sf_dense_u8_i16\n\t"
         ".text\n");
 
@@ -226,17 +243,17 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
     SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
     SF_S(add b, r0) SF_S(adc c, r1)
 __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
-        SF_ENTRY(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_start, r8, r9, r16)
-        SF_S(clr r25) SF_S(mov r13, r18)
+        SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
+        ".Li16s_body:\n\t" SF_LOAD(r8, r9, r16) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (x signed), modulo 2^24 */
-        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
         SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
         SF_S(clr r0) SF_S(lsr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r23:r22:r0 (mod 2^24) */
         SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23)
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3)
-        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
-        ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(lds r0, sf_mlp_x) SF_S(add r18, r0) SF_S(clr r20) SF_S(clr r21)
+        ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
@@ -245,15 +262,15 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
-        ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_S(movw r26, r20)
+        ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
-        ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
-        ".Li16s_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
+        ".Li16s_done:\n\t" SF_S(ret)
         ".size sf_dense24_i16_i16, .-sf_dense24_i16_i16\n\t"
         ".text\n");
 
@@ -264,18 +281,18 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
     SF_S(movw r26, r30) SF_S(lds r30, sf_mlp_rec) SF_S(lds r31, sf_mlp_rec + 1) __VA_ARGS__                       \
     SF_S(sts sf_mlp_rec, r30) SF_S(sts sf_mlp_rec + 1, r31) SF_S(movw r30, r26)
 __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
-        SF_ENTRY(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_start, r14, r15, r16)
-        SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(clr r25)
+        SF_ENTRIES(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_body)
+        ".Li16_body:\n\t" SF_LOAD(r14, r15, r16) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(clr r25)
         /* -128 * sum x (x signed; the sum in 24 bits, the correction in 32) */
-        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
         SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
         SF_S(clr r0) SF_S(asr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r24:r23:r22:r0 */
         SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(clr r4)
         SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23) SF_S(sbc r4, r24)
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3) SF_S(sts sf_mlp_off + 3, r4)
-        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
-        ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(lds r0, sf_mlp_x) SF_S(add r18, r0)
+        ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_XBASE
         SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12) SF_COPY4(r6, r8) SF_COPY4(r2, r4)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_MAC16(r6, r7, r8, r9)
         SF_MAC16(r2, r3, r4, r5) SF_S(cp r26, r18) SF_S(brne 1b)
@@ -283,17 +300,44 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
                          SF_S(movw r14, r6) SF_S(movw r16, r8) SF_S(rcall sf_rq32)
                          SF_S(movw r14, r2) SF_S(movw r16, r4) SF_S(rcall sf_rq32))
         SF_S(subi r19, 4) SF_S(rjmp .Li16_g4)
-        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_S(movw r26, r20)
+        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_XBASE
         SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32))
         SF_S(subi r19, 2)
-        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16_done) SF_S(movw r26, r20) SF_INIT4(r14, r15, r16, r17)
+        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16_done) SF_XBASE SF_INIT4(r14, r15, r16, r17)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32))
-        ".Li16_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
+        ".Li16_done:\n\t" SF_S(ret)
         ".size sf_dense_i16_i16, .-sf_dense_i16_i16\n\t"
         ".text\n");
+
+/* Three layers in one call (sf_mlp.h): an entry per kind of first layer (each in its own section,
+ * so only the one used is linked) puts that layer's body in Z and layer 1's in X: with the sum of
+ * its inputs handed on from the 24-bit first layer's stores (.Lu8_bodys), summed anew after the
+ * 32-bit one (whose stores do not keep it). The registers are saved once; the later layers'
+ * arguments are pushed in the order they are popped (layer 2's y and x, layer 1's y, x, l and
+ * body; l pushed again for layer 2). */
+#define SF_FWD3(name, body0, body1)                                                                            \
+    ".section .text." #name ",\"ax\",@progbits\n\t.global " #name "\n\t.type " #name ", @function\n" #name   \
+    ":\n\t" SF_S(ldi r30, pm_lo8(body0)) SF_S(ldi r31, pm_hi8(body0)) SF_S(ldi r26, pm_lo8(body1))             \
+    SF_S(ldi r27, pm_hi8(body1)) SF_S(rjmp .Lfw) ".size " #name ", .-" #name "\n\t"
+__asm__(SF_FWD3(sf_mlp_forward3, .Li16s_body, .Lu8_bodys) SF_FWD3(sf_mlp_forward3_32, .Li16_body, .Lu8_body)
+        ".section .text.sf_mlp_fwd3,\"ax\",@progbits\n"
+        ".Lfw:\n\t" SF_PUSH_ALL
+        SF_S(push r16) SF_S(push r17) SF_S(push r18) SF_S(push r19) SF_S(push r18) SF_S(push r19) SF_S(push r20)
+        SF_S(push r21) SF_S(push r24) SF_S(push r25) SF_S(push r26) SF_S(push r27)
+        SF_S(movw r28, r20) SF_S(clt) SF_S(icall) /* layer 0: x = in, y = a */
+        SF_S(pop r31) SF_S(pop r30) SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22)
+        SF_S(pop r29) SF_S(pop r28) SF_S(push r24) SF_S(push r25) SF_S(clt) SF_S(icall) /* layer 1: x = a, y = b */
+        SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22) SF_S(pop r29) SF_S(pop r28)
+        SF_S(set) SF_S(rcall .Lu8_bodys) SF_S(rjmp .Lsf_leave) /* layer 2: x = b, y = out */
+        ".text\n");
+
+#include <stddef.h>
+_Static_assert(sizeof(sf_layer_t) == 10 && offsetof(sf_layer_t, rec) == 2 && offsetof(sf_layer_t, n_in) == 4 &&
+                   offsetof(sf_layer_t, n_out) == 5,
+               "the assembly loads the layer table at these offsets");
 
 #else
 /* The portable path: the same integers, the same flash layout. */
@@ -406,4 +450,18 @@ void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dens
 void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 1, 1); }
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { dense(l, x, y, 0, 1, 0); }
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { dense(l, x, y, 0, 1, 1); }
+
+void sf_mlp_forward3(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out)
+{
+    sf_dense24_i16_u8(&l[0], in, a);
+    sf_dense_u8_u8(&l[1], a, b);
+    sf_dense_u8_i16(&l[2], b, out);
+}
+
+void sf_mlp_forward3_32(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out)
+{
+    sf_dense_i16_u8(&l[0], in, a);
+    sf_dense_u8_u8(&l[1], a, b);
+    sf_dense_u8_i16(&l[2], b, out);
+}
 #endif

@@ -53,6 +53,13 @@ void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y);
 void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y);
 void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y);
 
+/* Three layers, l[0..2]: int16 inputs -> a (uint8, l[0].n_out) -> b (uint8, l[1].n_out) -> out
+ * (int16): the same outputs as sf_dense24_i16_u8 (sf_mlp_forward3; sf_dense_i16_u8 for
+ * sf_mlp_forward3_32), sf_dense_u8_u8, sf_dense_u8_i16 in turn. On the AVR one call: the
+ * registers saved once, and each uint8 layer's input sum taken from the previous layer's stores. */
+void sf_mlp_forward3(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out);
+void sf_mlp_forward3_32(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out);
+
 /* Arithmetic right shift (the bias carries the rounding), then saturation to [lo, hi]. */
 int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi);
 

@@ -23,7 +23,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0xFBBE7F60UL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0x0C760911UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 892u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
@@ -78,10 +78,10 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
 static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
     227, 212, 242, 11, 32, 208, 26, 208, 11, 32,
     247, 145, 238, 10, 64, 4, 107, 6, 12, 16,
-    0, 0, 0, 0, 0, 36, 162, 245, 11, 32,
+    0, 0, 0, 1, 128, 36, 162, 245, 11, 32,
     125, 70, 20, 11, 32, 38, 100, 144, 13, 8,
     180, 243, 150, 12, 16, 232, 33, 48, 7, 2,
-    82, 140, 8, 11, 32, 0, 0, 0, 0, 0,
+    82, 140, 8, 11, 32, 0, 0, 0, 1, 128,
     32, 235, 179, 12, 16, 141, 39, 252, 10, 64,
     228, 180, 105, 8, 1, 169, 159, 18, 11, 32,
 };
@@ -107,7 +107,7 @@ static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
 
 static SF_MODEL_CONST uint8_t sf_r1[80] SF_PROGMEM = {
     113, 3, 0, 4, 16, 78, 22, 0, 7, 2,
-    252, 4, 0, 6, 4, 0, 0, 0, 0, 0,
+    252, 4, 0, 6, 4, 0, 0, 0, 1, 128,
     221, 4, 0, 4, 16, 240, 254, 255, 3, 32,
     2, 3, 0, 3, 32, 140, 254, 255, 5, 8,
     73, 3, 0, 4, 16, 252, 8, 0, 7, 2,
@@ -148,13 +148,12 @@ static SF_MODEL_CONST int16_t sf_golden_out[16] SF_PROGMEM = {
 #define SF_POLICY_REGIONS(X) X(sf_w0) X(sf_r0) X(sf_w1) X(sf_r1) X(sf_w2) X(sf_r2) X(sf_golden_in) X(sf_golden_out)
 #define SF_POLICY_LAYERS_POINT_RIGHT() (sf_layers[0].wu == sf_w0 && sf_layers[0].rec == sf_r0 && sf_layers[1].wu == sf_w1 && sf_layers[1].rec == sf_r1 && sf_layers[2].wu == sf_w2 && sf_layers[2].rec == sf_r2)
 
-static inline void sf_policy_forward(const int16_t *in, int16_t *out)
+/* one out-of-line copy: sf_policy_run and the self-test share it (its buffers on the stack) */
+static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)
 {
     uint8_t a[SF_POLICY_MAX_HIDDEN];
     uint8_t b[SF_POLICY_MAX_HIDDEN];
-    sf_dense24_i16_u8(&sf_layers[0], in, a);
-    sf_dense_u8_u8(&sf_layers[1], a, b);
-    sf_dense_u8_i16(&sf_layers[2], b, out);
+    sf_mlp_forward3(sf_layers, in, a, b, out);
 }
 
 #endif /* SF_POLICY_DATA_IMPL */
