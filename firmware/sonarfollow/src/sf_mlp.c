@@ -66,9 +66,10 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * chain sf_mlp_forward3 hands it on); it loads the layer: Z = wu, the records into (rl, rh),
  * n_in r18, n_out into nout, x into SRAM (sf_mlp_x: each group starts X there). */
 #define SF_ENTRIES(u8out, i16out, body)                                                                       \
-    ".global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp 1f)             \
+    ".section .text." #u8out ",\"ax\",@progbits\n\t.global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp 1f)             \
     ".global " #i16out "\n\t.type " #i16out ", @function\n" #i16out ":\n\t" SF_S(set)                       \
-    "1:\n\t" SF_S(ldi r30, pm_lo8(body)) SF_S(ldi r31, pm_hi8(body)) SF_S(rjmp .Lsf_enter)
+    "1:\n\t" SF_S(ldi r30, pm_lo8(body)) SF_S(ldi r31, pm_hi8(body)) SF_S(rjmp .Lsf_enter) ".size " #i16out   \
+    ", .-" #i16out "\n\t"
 #define SF_LOAD(rl, rh, nout)                                                                                  \
     SF_S(movw r26, r24) SF_S(ld r30, X+) SF_S(ld r31, X+) SF_S(ld rl, X+) SF_S(ld rh, X+) SF_S(ld r18, X+)       \
     SF_S(ld nout, X) SF_S(sts sf_mlp_x, r22) SF_S(sts sf_mlp_x + 1, r23)
@@ -115,9 +116,10 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".section .bss.sf_mlp_x,\"aw\",@nobits\n\t"
         ".local sf_mlp_x\n"
         "sf_mlp_x: .skip 2\n\t"
+        /* (the C entries' register save: linked only with them, not by sf_mlp_forward3) */
+        ".section .text.sf_mlp_enter,\"ax\",@progbits\n"
+        ".Lsf_enter:\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(icall) SF_S(clr r1) SF_POP_ALL SF_S(ret)
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
-        ".Lsf_enter:\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(icall)
-        ".Lsf_leave:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
         SF_S(lpm r22, Z+) SF_S(adc r16, r22) /* the bias's low 3 bytes: the sums are exact modulo 2^24 */
@@ -195,20 +197,18 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
  * picks the entry into the two-input loop), r18 the low byte of X one past the last input
  * (needs 1 <= n_in < 128), r19 the rows left. */
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
-__asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
-        SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
-        /* the body; .Lu8_bodys with the sum of the inputs given in r21:r20 */
-        ".Lu8_bodys:\n\t" SF_S(ldi r17, 1) SF_S(rjmp 1f)
-        ".Lu8_body:\n\t" SF_S(clr r17)
-        "1:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
-        SF_S(sbrc r17, 0) SF_S(rjmp 4f)
-        /* -128 * sum x (24 bits) */
-        SF_S(movw r26, r22) SF_S(mov r24, r18) SF_S(clr r20) SF_S(clr r21) /* two inputs an iteration */
-        SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r20, X+)
-        "2:\n\t" SF_S(lsr r24) SF_S(breq 4f)
+__asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
+        ".section .text.sf_layer_u8,\"ax\",@progbits\n"
+        /* the body: the sum of the inputs into r21:r20 (two an iteration), then .Lu8_bodys, which
+         * takes it given */
+        ".Lu8_body:\n\t" SF_S(movw r26, r24) SF_S(adiw r26, 4) SF_S(ld r24, X) SF_S(clr r25) SF_S(movw r26, r22)
+        SF_S(clr r20) SF_S(clr r21) SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r20, X+)
+        "2:\n\t" SF_S(lsr r24) SF_S(breq .Lu8_bodys)
         "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r25) SF_S(ld r0, X+) SF_S(add r20, r0)
         SF_S(adc r21, r25) SF_S(dec r24) SF_S(brne 1b)
-        "4:\n\t" SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
+        ".Lu8_bodys:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
+        /* -128 * sum x (24 bits) */
+        SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
         SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r20) SF_S(sbc r17, r21)
         SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
         SF_S(clr r20) SF_S(clr r21) SF_S(add r18, r22)
@@ -232,7 +232,6 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Lu8_done:\n\t" SF_S(ret)
-        ".size sf_dense_u8_i16, .-sf_dense_u8_i16\n\t"
         ".text\n");
 
 /* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
@@ -242,17 +241,18 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
 #define SF_MAC16S(a, b, c)                                                                                       \
     SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
     SF_S(add b, r0) SF_S(adc c, r1)
-__asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
-        SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
+__asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
+        ".section .text.sf_layer_i16s,\"ax\",@progbits\n"
         ".Li16s_body:\n\t" SF_LOAD(r8, r9, r16) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (x signed), modulo 2^24 */
-        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(lsl r18) SF_S(add r18, r22) SF_S(clr r22) SF_S(clr r23)
+        SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
         SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
         SF_S(clr r0) SF_S(lsr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r23:r22:r0 (mod 2^24) */
         SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23)
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3)
-        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(lds r0, sf_mlp_x) SF_S(add r18, r0) SF_S(clr r20) SF_S(clr r21)
+        SF_S(mov r19, r16) SF_S(clr r20) SF_S(clr r21)
         ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
@@ -271,7 +271,6 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Li16s_done:\n\t" SF_S(ret)
-        ".size sf_dense24_i16_i16, .-sf_dense24_i16_i16\n\t"
         ".text\n");
 
 /* int16 inputs: V = r14..r17 row 0, r10..r13 row 1, r6..r9 row 2, r2..r5 row 3; the record
@@ -280,8 +279,8 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
 #define SF_GROUP_END_I16(...)                                                                                    \
     SF_S(movw r26, r30) SF_S(lds r30, sf_mlp_rec) SF_S(lds r31, sf_mlp_rec + 1) __VA_ARGS__                       \
     SF_S(sts sf_mlp_rec, r30) SF_S(sts sf_mlp_rec + 1, r31) SF_S(movw r30, r26)
-__asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
-        SF_ENTRIES(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_body)
+__asm__(SF_ENTRIES(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_body)
+        ".section .text.sf_layer_i16,\"ax\",@progbits\n"
         ".Li16_body:\n\t" SF_LOAD(r14, r15, r16) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(clr r25)
         /* -128 * sum x (x signed; the sum in 24 bits, the correction in 32) */
         SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
@@ -309,7 +308,6 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32))
         ".Li16_done:\n\t" SF_S(ret)
-        ".size sf_dense_i16_i16, .-sf_dense_i16_i16\n\t"
         ".text\n");
 
 /* Three layers in one call (sf_mlp.h): an entry per kind of first layer (each in its own section,
@@ -329,9 +327,10 @@ __asm__(SF_FWD3(sf_mlp_forward3, .Li16s_body, .Lu8_bodys) SF_FWD3(sf_mlp_forward
         SF_S(push r21) SF_S(push r24) SF_S(push r25) SF_S(push r26) SF_S(push r27)
         SF_S(movw r28, r20) SF_S(clt) SF_S(icall) /* layer 0: x = in, y = a */
         SF_S(pop r31) SF_S(pop r30) SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22)
-        SF_S(pop r29) SF_S(pop r28) SF_S(push r24) SF_S(push r25) SF_S(clt) SF_S(icall) /* layer 1: x = a, y = b */
+        SF_S(pop r29) SF_S(pop r28) SF_S(push r24) SF_S(push r25) SF_S(icall) /* layer 1: x = a, y = b (T clear) */
         SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22) SF_S(pop r29) SF_S(pop r28)
-        SF_S(set) SF_S(rcall .Lu8_bodys) SF_S(rjmp .Lsf_leave) /* layer 2: x = b, y = out */
+        SF_S(set) SF_S(rcall .Lu8_bodys) /* layer 2: x = b, y = out */
+        SF_S(clr r1) SF_POP_ALL SF_S(ret)
         ".text\n");
 
 #include <stddef.h>
