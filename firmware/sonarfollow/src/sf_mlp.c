@@ -201,11 +201,11 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         ".section .text.sf_layer_u8,\"ax\",@progbits\n"
         /* the body: the sum of the inputs into r21:r20 (two an iteration), then .Lu8_bodys, which
          * takes it given */
-        ".Lu8_body:\n\t" SF_S(movw r26, r24) SF_S(adiw r26, 4) SF_S(ld r24, X) SF_S(clr r25) SF_S(movw r26, r22)
-        SF_S(clr r20) SF_S(clr r21) SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r20, X+)
-        "2:\n\t" SF_S(lsr r24) SF_S(breq .Lu8_bodys)
-        "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r25) SF_S(ld r0, X+) SF_S(add r20, r0)
-        SF_S(adc r21, r25) SF_S(dec r24) SF_S(brne 1b)
+        ".Lu8_body:\n\t" SF_S(movw r26, r24) SF_S(adiw r26, 4) SF_S(ld r17, X) SF_S(clr r1) SF_S(movw r26, r22)
+        SF_S(clr r20) SF_S(clr r21) SF_S(sbrs r17, 0) SF_S(rjmp 2f) SF_S(ld r20, X+) /* (r25:r24 still l) */
+        "2:\n\t" SF_S(lsr r17) SF_S(breq .Lu8_bodys)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r1) SF_S(ld r0, X+) SF_S(add r20, r0)
+        SF_S(adc r21, r1) SF_S(dec r17) SF_S(brne 1b)
         ".Lu8_bodys:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (24 bits) */
         SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
