@@ -95,13 +95,13 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
  * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output: 0 if v < 0, 255 if it does not fit a byte; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
-/* one row's ReLU requantisation inline (the pair routine below): bias, s, m from the record;
- * v < 0: 0 (to z); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a byte (to sat); 1 <= s <= 8:
+/* one row's ReLU requantisation inline (the pair routine below): bias, then s, m from the record;
+ * v < 0: 0 (to z, which skips s and m); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a byte (to sat); 1 <= s <= 8:
  * the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
  * the byte to the output sum r21:r20. */
 #define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
     SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
-    SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
+    SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
     SF_S(tst c) SF_S(brne sat) SF_S(tst r22) SF_S(breq w)                                                        \
     SF_S(mul b, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul a, r23) SF_S(rjmp 2f)               \
     "1:\n\t" SF_S(cpi r22, 17) SF_S(brsh w)                                                                    \
@@ -162,7 +162,7 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
         /* the pair routine's rare paths of its first row (within a branch's reach) */
-        ".Lg2z0:\n\t" SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
+        ".Lg2z0:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
         ".Lg2s0:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t0)
         ".Lg2w0:\n\t" SF_S(rcall .Lrq_core) SF_S(rjmp .Lg2n0)
         ".Lg2pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp sf_rq24)
@@ -173,7 +173,7 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lg2:\n\t" SF_S(brts .Lg2pwm)
         SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
         ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
-        ".Lg2z1:\n\t" SF_S(st Y+, r25) SF_S(ret)
+        ".Lg2z1:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(ret)
         ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t1)
         ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_core)
         ".text\n");
