@@ -4,7 +4,7 @@
  * actor digest: 8eb224aa4147b58b0c0dbbf148098f514ff30accbdb934b2c1796fd93a1fc52f
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
  * of 4/2/1 interleaved by input), per row a record: the bias (first layer:
- * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),
+ * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),
  * shift, multiplier; a row saturated for every input
  * stored as that constant (weights 0, shift 0);
  * uint8 activations,
@@ -23,7 +23,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0x30C60AC6UL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0x0C760911UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 892u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
@@ -76,14 +76,14 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
 };
 
 static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
-    227, 84, 0, 11, 32, 208, 154, 254, 11, 32,
-    247, 17, 0, 10, 64, 4, 235, 2, 12, 16,
-    0, 0, 0, 1, 128, 36, 162, 254, 11, 32,
-    125, 198, 1, 11, 32, 38, 228, 255, 13, 8,
-    180, 243, 253, 12, 16, 232, 33, 0, 7, 2,
-    82, 12, 1, 11, 32, 0, 0, 0, 1, 128,
-    32, 107, 1, 12, 16, 141, 167, 255, 10, 64,
-    228, 180, 0, 8, 1, 169, 159, 0, 11, 32,
+    227, 212, 242, 11, 32, 208, 26, 208, 11, 32,
+    247, 145, 238, 10, 64, 4, 107, 6, 12, 16,
+    0, 0, 0, 1, 128, 36, 162, 245, 11, 32,
+    125, 70, 20, 11, 32, 38, 100, 144, 13, 8,
+    180, 243, 150, 12, 16, 232, 33, 48, 7, 2,
+    82, 140, 8, 11, 32, 0, 0, 0, 1, 128,
+    32, 235, 179, 12, 16, 141, 39, 252, 10, 64,
+    228, 180, 105, 8, 1, 169, 159, 18, 11, 32,
 };
 
 static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
