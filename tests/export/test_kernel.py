@@ -150,3 +150,24 @@ def test_first_layer_accumulators_are_24_bits_when_every_row_fits(qmodel, tmp_pa
     assert acc24(qmodel) and not acc24(wide)
     assert "sf_mlp_forward3(sf_layers," in render_header(qmodel, "t", "0", "m")  # three layers in one call
     assert "sf_mlp_forward3_32(sf_layers," in render_header(wide, "t", "0", "m")
+
+
+def test_constant_rows_are_recorded_for_the_inline_requantisation():
+    """A row without weights and with shift 0 (a constant row) is recorded as shift 1, bias 2b:
+    the same output for every input (floor(2b / 2) = b), on the AVR's inline path; rows with
+    weights, or with a shift already, keep theirs."""
+    from sonarfollow.export.cgen import fast_constants, row_records
+
+    w = np.array([[0, 0, 0], [0, 0, 0], [3, -2, 1], [0, 0, 0]], dtype=np.int8)
+    b = np.array([255, -7, 40, 12])
+    s = np.array([0, 0, 0, 3])
+    s2, b2 = fast_constants(w, b, s)
+    assert s2.tolist() == [1, 1, 0, 3] and b2.tolist() == [510, -14, 40, 12]
+    x = np.array([[a, c, d] for a in (0, 17, 255) for c in (0, 99, 255) for d in (0, 1, 254)])
+    def out(bias, shift):
+        return np.clip((x @ w.astype(np.int64).T + bias) >> shift, 0, 255)
+
+    np.testing.assert_array_equal(out(b, s), out(b2, s2))
+    rec = row_records(w, b, s, int16_inputs=False).reshape(4, 5)
+    assert rec[:, 3].tolist() == [1, 1, 0, 3]  # the shift byte
+    assert rec[0, :3].tolist() == [510 & 255, 510 >> 8, 0]

@@ -37,6 +37,20 @@ def test_s_path_build_meets_the_goal(tmp_path):
     assert flash <= GOAL[0] and sram <= GOAL[1]
 
 
+def test_largest_actor_build_meets_the_goal(tmp_path):
+    """12->32->32->2, the largest actor of the default observation (agents/actor.py's width
+    limit), builds within the flash and SRAM goals: the kernel's code size is budgeted here."""
+    from sonarfollow.export.avrbench import random_model
+    from sonarfollow.export.cgen import render_header
+
+    q = random_model(12, (32, 32))
+    header = tmp_path / "sf_policy_data.h"
+    header.write_text(render_header(q, "test", q.source_digest, "<largest>"))
+    flash, sram = _sizes(make_firmware(tmp_path / "largest", f"POLICY={header}"))
+    print(f"12->32->32->2 build: {flash} B flash, {sram} B static SRAM")
+    assert flash <= GOAL[0] and sram <= GOAL[1]
+
+
 def test_size_check_fails_over_the_hard_limits(policy_elf):
     res = subprocess.run([sys.executable, str(FIRMWARE_DIR / "tools" / "size.py"), str(policy_elf), "--flash-limit",
                           "4000", "--sram-limit", str(UNO.sram_b), "--flash-goal", "4000", "--sram-goal", str(GOAL[1])],
