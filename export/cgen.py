@@ -283,9 +283,9 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
     if n_layers == 1:
         body.append(f"    {first}_i16(&sf_layers[0], in, out);")
     else:
-        body.append("    uint8_t a[SF_POLICY_MAX_HIDDEN];")
+        body.append("    static uint8_t a[SF_POLICY_MAX_HIDDEN]; /* static: no stack frame to set up (the same RAM) */")
         if n_layers == 3:
-            body.append("    uint8_t b[SF_POLICY_MAX_HIDDEN];")
+            body.append("    static uint8_t b[SF_POLICY_MAX_HIDDEN];")
         if n_layers == 3:
             body.append(f"    sf_mlp_forward3{'' if acc24(q) else '_32'}(sf_layers, in, a, b, out);")
         else:

@@ -258,7 +258,7 @@ __asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
-        SF_S(cp r26, r18) SF_S(breq 4f) SF_S(rjmp 1b) "4:\n\t"
+        SF_S(cpse r26, r18) SF_S(rjmp 1b) /* (the body is beyond a branch's reach) */
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)

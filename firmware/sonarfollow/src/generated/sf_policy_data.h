@@ -151,8 +151,8 @@ static SF_MODEL_CONST int16_t sf_golden_out[16] SF_PROGMEM = {
 /* one out-of-line copy: sf_policy_run and the self-test share it (its buffers on the stack) */
 static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)
 {
-    uint8_t a[SF_POLICY_MAX_HIDDEN];
-    uint8_t b[SF_POLICY_MAX_HIDDEN];
+    static uint8_t a[SF_POLICY_MAX_HIDDEN]; /* static: no stack frame to set up (the same RAM) */
+    static uint8_t b[SF_POLICY_MAX_HIDDEN];
     sf_mlp_forward3(sf_layers, in, a, b, out);
 }
 
