@@ -3,10 +3,11 @@
  * The rows are computed in groups of four (then two, then one): each input is loaded once per
  * group and multiplied into four accumulators, whose weights lie next to each other in flash
  * (the exporter interleaves them), so one LPM Z+ stream walks the whole layer. On the AVR each
- * layer is one assembly routine: the input sum, the dot products in registers (LPM Z+, MUL,
- * 24-bit add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and per row the
- * requantisation straight from the accumulator; the portable C below computes the same
- * integers and is what the host builds run. */
+ * layer is one assembly body: the input sum, the dot products in registers (LPM Z+, MUL, 24-bit
+ * add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and the requantisation
+ * straight from the accumulators, two rows at a time inline; sf_mlp_forward3 chains three
+ * bodies in one call, each uint8 layer's input sum taken from the previous layer's stores. The
+ * portable C below computes the same integers and is what the host builds run. */
 #include "sf_mlp.h"
 
 #include "sf_pgm.h"
@@ -41,16 +42,16 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 }
 
 #ifdef __AVR__
-/* A whole layer in assembly, entered as the sf_dense_* functions themselves (file-scope, so
- * arduino-mk needs no .S rule; avr-gcc's calling convention: l r25:24, x r23:22, y r21:20; r2-r17
- * and Y saved; the layer table lives in SRAM): each pair of entries sets T for an int16 (PWM)
- * output, loads the layer (weights, records, sizes) and shares one body: the sum of the inputs
- * (the offset-binary correction -128 * sum x), then per group of rows the dot products in
- * registers, started from that correction (SRAM, lds), then per row the requantisation
- * subroutine on the accumulator moved into V: bias from the row record, shift, saturation,
- * store through Y. Z walks the weights; during a group's requantisation X keeps the weight
- * pointer and Z walks the records. The rows of a group are assigned to accumulators so that the
- * group's first row is already in V. r25 is zero. */
+/* A whole layer in assembly (file-scope, so arduino-mk needs no .S rule; avr-gcc's calling
+ * convention: l r25:24, x r23:22, y r21:20; r2-r17 and Y saved; the layer table lives in SRAM):
+ * each pair of C entries sets T for an int16 (PWM) output and calls the layer's body, which loads
+ * the layer (weights, records, sizes): the sum of the inputs (the offset-binary correction
+ * -128 * sum x), then per group of rows the dot products in registers, started from that
+ * correction (SRAM, lds), then the requantisation from the accumulators (the pair routine .Lg2,
+ * or per row sf_rq24 on the accumulator moved into V): bias from the row record, shift,
+ * saturation, store through Y. Z walks the weights; during a group's requantisation X keeps the
+ * weight pointer and Z walks the records. The rows of a group are assigned to accumulators so
+ * that the group's first row is already in V. r25 is zero. */
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
     SF_S(push r2) SF_S(push r3) SF_S(push r4) SF_S(push r5) SF_S(push r6) SF_S(push r7) SF_S(push r8)            \
@@ -89,15 +90,17 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 #define SF_COPY3(a, c) SF_S(movw a, r14) SF_S(mov c, r16)
 #define SF_COPY4(a, c) SF_S(movw a, r14) SF_S(movw c, r16)
 
-/* The requantisation of one row, shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
+/* The requantisation of one row (sf_rq24: 1-row groups, PWM outputs, and the pair routine's rare
+ * paths), shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
  * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
  * record (bias int32, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
  * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
- * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output: 0 if v < 0, 255 if it does not fit a byte; PWM: clamped to
+ * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output:
+ * 0 if v < 0, 255 if it does not fit a byte, added to the output sum r21:r20; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
 /* one row's ReLU requantisation inline (the pair routine below): bias, then s, m from the record;
- * v < 0: 0 (to z, which skips s and m); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a byte (to sat); 1 <= s <= 8:
- * the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
+ * v < 0: 0 (to z, which skips s and m); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a
+ * byte (to sat); 1 <= s <= 8: the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
  * the byte to the output sum r21:r20. */
 #define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
     SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
@@ -195,7 +198,8 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
 /* uint8 inputs: accumulators V = (r14, r15, r16) row 0 of a group, (r6, r7, r12) row 1,
  * (r4, r5, r11) row 2, (r2, r3, r10) row 3; r8:r9 the record pointer, r13 n_in (its bit 0
  * picks the entry into the two-input loop), r18 the low byte of X one past the last input
- * (needs 1 <= n_in < 128), r19 the rows left. */
+ * (needs 1 <= n_in < 128), r19 the rows left, r21:r20 the sum of the outputs so far, the
+ * input base in SRAM (sf_mlp_x). */
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
 __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         ".section .text.sf_layer_u8,\"ax\",@progbits\n"
