@@ -278,7 +278,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"sf_layers[{i}].wu == sf_w{i} && sf_layers[{i}].rec == sf_r{i}" for i in range(n_layers)) + ")\n")
     # the forward pass: int16 in -> uint8 hidden (ping-pong buffers) -> int16 out
     first = "sf_dense24_i16" if acc24(q) else "sf_dense_i16"  # 24- or 32-bit accumulators on the AVR
-    body = ["/* one out-of-line copy: sf_policy_run and the self-test share it (its buffers on the stack) */",
+    body = ["/* one out-of-line copy: sf_policy_run and the self-test share it */",
             "static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)", "{"]
     if n_layers == 1:
         body.append(f"    {first}_i16(&sf_layers[0], in, out);")

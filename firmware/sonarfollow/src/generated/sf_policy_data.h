@@ -148,7 +148,7 @@ static SF_MODEL_CONST int16_t sf_golden_out[16] SF_PROGMEM = {
 #define SF_POLICY_REGIONS(X) X(sf_w0) X(sf_r0) X(sf_w1) X(sf_r1) X(sf_w2) X(sf_r2) X(sf_golden_in) X(sf_golden_out)
 #define SF_POLICY_LAYERS_POINT_RIGHT() (sf_layers[0].wu == sf_w0 && sf_layers[0].rec == sf_r0 && sf_layers[1].wu == sf_w1 && sf_layers[1].rec == sf_r1 && sf_layers[2].wu == sf_w2 && sf_layers[2].rec == sf_r2)
 
-/* one out-of-line copy: sf_policy_run and the self-test share it (its buffers on the stack) */
+/* one out-of-line copy: sf_policy_run and the self-test share it */
 static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)
 {
     static uint8_t a[SF_POLICY_MAX_HIDDEN]; /* static: no stack frame to set up (the same RAM) */
