@@ -169,6 +169,16 @@ def multiplier(shift: np.ndarray, acc_bits: int) -> np.ndarray:
     return np.where(s > 0, 1 << (7 - ((np.maximum(s, 1) - 1) & 7)), 0)
 
 
+def fast_constants(w: np.ndarray, b: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows without weights (:func:`constant_rows`) and shift 0 as shift 1 and bias 2b: the same
+    output, floor(2b / 2) = b, on the AVR kernel's inline requantisation path (shift 0 takes
+    its slow path)."""
+    s = np.asarray(shift, dtype=np.int64)
+    b = np.asarray(b, dtype=np.int64)
+    const = ~np.asarray(w).any(axis=1) & (s == 0)
+    return np.where(const, 1, s), np.where(const, 2 * b, b)
+
+
 def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
                 acc_bits: int | None = None) -> np.ndarray:
     """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each), as bytes; the
@@ -180,6 +190,7 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
     s = np.asarray(shift, dtype=np.int64)
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
+    s, b = fast_constants(w, b, s)
     kb = kernel_bias(w, b, int16_inputs).astype("<i4").view(np.uint8).reshape(-1, 4)
     n = REC_BYTES[acc_bits]
     rec = np.zeros((len(kb), n), dtype=np.uint8)
@@ -267,18 +278,18 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"sf_layers[{i}].wu == sf_w{i} && sf_layers[{i}].rec == sf_r{i}" for i in range(n_layers)) + ")\n")
     # the forward pass: int16 in -> uint8 hidden (ping-pong buffers) -> int16 out
     first = "sf_dense24_i16" if acc24(q) else "sf_dense_i16"  # 24- or 32-bit accumulators on the AVR
-    body = ["static inline void sf_policy_forward(const int16_t *in, int16_t *out)", "{"]
+    body = ["/* one out-of-line copy: sf_policy_run and the self-test share it */",
+            "static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)", "{"]
     if n_layers == 1:
         body.append(f"    {first}_i16(&sf_layers[0], in, out);")
     else:
-        body.append("    uint8_t a[SF_POLICY_MAX_HIDDEN];")
+        body.append("    static uint8_t a[SF_POLICY_MAX_HIDDEN]; /* static: no stack frame to set up (the same RAM) */")
         if n_layers == 3:
-            body.append("    uint8_t b[SF_POLICY_MAX_HIDDEN];")
-        body.append(f"    {first}_u8(&sf_layers[0], in, a);")
+            body.append("    static uint8_t b[SF_POLICY_MAX_HIDDEN];")
         if n_layers == 3:
-            body.append("    sf_dense_u8_u8(&sf_layers[1], a, b);")
-            body.append("    sf_dense_u8_i16(&sf_layers[2], b, out);")
+            body.append(f"    sf_mlp_forward3{'' if acc24(q) else '_32'}(sf_layers, in, a, b, out);")
         else:
+            body.append(f"    {first}_u8(&sf_layers[0], in, a);")
             body.append("    sf_dense_u8_i16(&sf_layers[1], a, out);")
     body.append("}")
     out.append("\n".join(body))

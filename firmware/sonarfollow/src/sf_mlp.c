@@ -3,10 +3,11 @@
  * The rows are computed in groups of four (then two, then one): each input is loaded once per
  * group and multiplied into four accumulators, whose weights lie next to each other in flash
  * (the exporter interleaves them), so one LPM Z+ stream walks the whole layer. On the AVR each
- * layer is one assembly routine: the input sum, the dot products in registers (LPM Z+, MUL,
- * 24-bit add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and per row the
- * requantisation straight from the accumulator; the portable C below computes the same
- * integers and is what the host builds run. */
+ * layer is one assembly body: the input sum, the dot products in registers (LPM Z+, MUL, 24-bit
+ * add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and the requantisation
+ * straight from the accumulators, two rows at a time inline; sf_mlp_forward3 chains three
+ * bodies in one call, each uint8 layer's input sum taken from the previous layer's stores. The
+ * portable C below computes the same integers and is what the host builds run. */
 #include "sf_mlp.h"
 
 #include "sf_pgm.h"
@@ -42,20 +43,15 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 
 #ifdef __AVR__
 /* A whole layer in assembly (file-scope, so arduino-mk needs no .S rule; avr-gcc's calling
- * convention: y r25:24, w r23:22, x r21:20, n_in r18, n_out r16, rec r15:14, out16 r12;
- * r2-r17 and Y saved): the sum of the inputs (the offset-binary correction -128 * sum x), then
- * per group of rows the dot products in registers, started from that correction (SRAM, lds),
- * then per row the requantisation subroutine on the accumulator moved into V: bias from the
- * row record, shift, saturation, store through Y. Z walks the weights; during a group's
- * requantisation X keeps the weight pointer and Z walks the records. The rows of a group are
- * assigned to accumulators so that the group's first row is already in V. r25 is zero. */
-void sf_layer_u8(void *y, const uint8_t *w, const uint8_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                 uint8_t out16);
-void sf_layer_i16(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                  uint8_t out16);
-void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, uint8_t n_out, const uint8_t *rec,
-                   uint8_t out16);
-
+ * convention: l r25:24, x r23:22, y r21:20; r2-r17 and Y saved; the layer table lives in SRAM):
+ * each pair of C entries sets T for an int16 (PWM) output and calls the layer's body, which loads
+ * the layer (weights, records, sizes): the sum of the inputs (the offset-binary correction
+ * -128 * sum x), then per group of rows the dot products in registers, started from that
+ * correction (SRAM, lds), then the requantisation from the accumulators (the pair routine .Lg2,
+ * or per row sf_rq24 on the accumulator moved into V): bias from the row record, shift,
+ * saturation, store through Y. Z walks the weights; during a group's requantisation X keeps the
+ * weight pointer and Z walks the records. The rows of a group are assigned to accumulators so
+ * that the group's first row is already in V. r25 is zero. */
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
     SF_S(push r2) SF_S(push r3) SF_S(push r4) SF_S(push r5) SF_S(push r6) SF_S(push r7) SF_S(push r8)            \
@@ -65,6 +61,20 @@ void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, ui
     SF_S(pop r29) SF_S(pop r28) SF_S(pop r17) SF_S(pop r16) SF_S(pop r15) SF_S(pop r14) SF_S(pop r13)            \
     SF_S(pop r12) SF_S(pop r11) SF_S(pop r10) SF_S(pop r9) SF_S(pop r8) SF_S(pop r7) SF_S(pop r6) SF_S(pop r5)   \
     SF_S(pop r4) SF_S(pop r3) SF_S(pop r2)
+/* Two C entries, T clear (uint8 output) and T set (int16 output), into the shared saving of
+ * the registers (.Lsf_enter), which calls the layer's body. A body takes l r25:24, x r23:22, y in
+ * Y, T, and returns the sum of its uint8 outputs in r21:r20 (the next layer's input sum: the
+ * chain sf_mlp_forward3 hands it on); it loads the layer: Z = wu, the records into (rl, rh),
+ * n_in r18, n_out into nout, x into SRAM (sf_mlp_x: each group starts X there). */
+#define SF_ENTRIES(u8out, i16out, body)                                                                       \
+    ".section .text." #u8out ",\"ax\",@progbits\n\t.global " #u8out "\n\t.type " #u8out ", @function\n" #u8out ":\n\t" SF_S(clt) SF_S(rjmp 1f)             \
+    ".global " #i16out "\n\t.type " #i16out ", @function\n" #i16out ":\n\t" SF_S(set)                       \
+    "1:\n\t" SF_S(ldi r30, pm_lo8(body)) SF_S(ldi r31, pm_hi8(body)) SF_S(rjmp .Lsf_enter) ".size " #i16out   \
+    ", .-" #i16out "\n\t"
+#define SF_LOAD(rl, rh, nout)                                                                                  \
+    SF_S(movw r26, r24) SF_S(ld r30, X+) SF_S(ld r31, X+) SF_S(ld rl, X+) SF_S(ld rh, X+) SF_S(ld r18, X+)       \
+    SF_S(ld nout, X) SF_S(sts sf_mlp_x, r22) SF_S(sts sf_mlp_x + 1, r23)
+#define SF_XBASE SF_S(lds r26, sf_mlp_x) SF_S(lds r27, sf_mlp_x + 1)
 /* uint8 input v = r22, weight r24: 24-bit acc (a, b, c) += w * v */
 #define SF_MAC8(a, b, c) SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25)
 /* int16 input offset to unsigned (lo r22, hi r23): 32-bit acc (a, b, c, d) += w * (hi:lo) */
@@ -80,18 +90,38 @@ void sf_layer_i16s(void *y, const uint8_t *w, const int16_t *x, uint8_t n_in, ui
 #define SF_COPY3(a, c) SF_S(movw a, r14) SF_S(mov c, r16)
 #define SF_COPY4(a, c) SF_S(movw a, r14) SF_S(movw c, r16)
 
-/* The requantisation of one row, shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
+/* The requantisation of one row (sf_rq24: 1-row groups, PWM outputs, and the pair routine's rare
+ * paths), shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
  * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
  * record (bias int32, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
  * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
- * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output: 0 if v < 0, 255 if it does not fit a byte; PWM: clamped to
+ * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output:
+ * 0 if v < 0, 255 if it does not fit a byte, added to the output sum r21:r20; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
+/* one row's ReLU requantisation inline (the pair routine below): bias, then s, m from the record;
+ * v < 0: 0 (to z, which skips s and m); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a
+ * byte (to sat); 1 <= s <= 8: the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
+ * the byte to the output sum r21:r20. */
+#define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
+    SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
+    SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
+    SF_S(tst c) SF_S(brne sat) SF_S(tst r22) SF_S(breq w)                                                        \
+    SF_S(mul b, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul a, r23) SF_S(rjmp 2f)               \
+    "1:\n\t" SF_S(cpi r22, 17) SF_S(brsh w)                                                                    \
+    SF_S(mul c, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul b, r23)                              \
+    "2:\n\t" SF_S(add r22, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r22) SF_S(add r20, r22) SF_S(adc r21, r25)
 __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".local sf_mlp_off\n"
         "sf_mlp_off: .skip 4\n\t"
         ".section .bss.sf_mlp_rec,\"aw\",@nobits\n\t"
         ".local sf_mlp_rec\n"
         "sf_mlp_rec: .skip 2\n\t"
+        ".section .bss.sf_mlp_x,\"aw\",@nobits\n\t"
+        ".local sf_mlp_x\n"
+        "sf_mlp_x: .skip 2\n\t"
+        /* (the C entries' register save: linked only with them, not by sf_mlp_forward3) */
+        ".section .text.sf_mlp_enter,\"ax\",@progbits\n"
+        ".Lsf_enter:\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(icall) SF_S(clr r1) SF_POP_ALL SF_S(ret)
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
@@ -104,13 +134,14 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         SF_S(tst r16) SF_S(brne .Lrq_sat)
         SF_S(tst r22) SF_S(breq .Lrq_s0)
         SF_S(mul r15, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
-        SF_S(mul r14, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
-        ".Lrq_s0:\n\t" SF_S(tst r15) SF_S(brne .Lrq_sat) SF_S(st Y+, r14) SF_S(ret)
+        SF_S(mul r14, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(rjmp .Lrq_st)
+        ".Lrq_s0:\n\t" SF_S(tst r15) SF_S(brne .Lrq_sat) SF_S(mov r22, r14) SF_S(rjmp .Lrq_st)
         ".Lrq_q12:\n\t" SF_S(cpi r22, 17) SF_S(brsh .Lrq_q2)
         SF_S(mul r16, r23) SF_S(tst r1) SF_S(brne .Lrq_sat) SF_S(mov r22, r0)
-        SF_S(mul r15, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(st Y+, r22) SF_S(ret)
-        ".Lrq_q2:\n\t" SF_S(mul r16, r23) SF_S(st Y+, r1) SF_S(ret) /* v < 2^23: no saturation */
-        ".Lrq_sat:\n\t" SF_S(ldi r22, 255) SF_S(st Y+, r22) SF_S(ret)
+        SF_S(mul r15, r23) SF_S(add r22, r1) SF_S(brcs .Lrq_sat) SF_S(rjmp .Lrq_st)
+        ".Lrq_q2:\n\t" SF_S(mul r16, r23) SF_S(mov r22, r1) SF_S(rjmp .Lrq_st) /* v < 2^23: no saturation */
+        ".Lrq_sat:\n\t" SF_S(ldi r22, 255)
+        ".Lrq_st:\n\t" SF_S(st Y+, r22) SF_S(add r20, r22) SF_S(adc r21, r25) SF_S(ret) /* and the output sum */
         ".Lrq_zero:\n\t" SF_S(st Y+, r25) SF_S(ret)
         /* PWM: u = the selected 16 bits (signed), floor(u * m / 256) = MULSU(u_hi, m) + hi(u_lo * m)
          * into r22:r24, then clamped */
@@ -133,6 +164,21 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lp_sat:\n\t" SF_S(sbrc r22, 7) SF_S(rjmp 3f) SF_S(ldi r24, 255) SF_S(clr r22) SF_S(rjmp .Lp_store)
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
+        /* the pair routine's rare paths of its first row (within a branch's reach) */
+        ".Lg2z0:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
+        ".Lg2s0:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t0)
+        ".Lg2w0:\n\t" SF_S(rcall .Lrq_core) SF_S(rjmp .Lg2n0)
+        ".Lg2pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp sf_rq24)
+        /* Two rows at once, V = (r14, r15, r16) and (r6, r7, r12), Z at the first's record: each
+         * row's ReLU requantisation inline, no call and no move per row; 0 < s <= 16, the common
+         * case, straight through (s <= 8: the window one byte lower, (r15, r14), once v < 2^16),
+         * s = 0 or s >= 17 by the core above; PWM (T) by sf_rq24 per row. */
+        ".Lg2:\n\t" SF_S(brts .Lg2pwm)
+        SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
+        ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
+        ".Lg2z1:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(ret)
+        ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t1)
+        ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_core)
         ".text\n");
 
 /* its 32-bit entry, in a section of its own: linked only with the 32-bit int16 layer */
@@ -152,46 +198,44 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
 /* uint8 inputs: accumulators V = (r14, r15, r16) row 0 of a group, (r6, r7, r12) row 1,
  * (r4, r5, r11) row 2, (r2, r3, r10) row 3; r8:r9 the record pointer, r13 n_in (its bit 0
  * picks the entry into the two-input loop), r18 the low byte of X one past the last input
- * (needs 1 <= n_in < 128), r19 the rows left. */
+ * (needs 1 <= n_in < 128), r19 the rows left, r21:r20 the sum of the outputs so far, the
+ * input base in SRAM (sf_mlp_x). */
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
-__asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
-        ".global sf_layer_u8\n\t"
-        ".type sf_layer_u8, @function\n"
-        "sf_layer_u8:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(mov r19, r16) SF_S(movw r30, r22)
-        SF_S(clr r25) SF_S(mov r13, r18)
+__asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
+        ".section .text.sf_layer_u8,\"ax\",@progbits\n"
+        /* the body: the sum of the inputs into r21:r20 (two an iteration), then .Lu8_bodys, which
+         * takes it given */
+        ".Lu8_body:\n\t" SF_S(movw r26, r24) SF_S(adiw r26, 4) SF_S(ld r17, X) SF_S(clr r1) SF_S(movw r26, r22)
+        SF_S(clr r20) SF_S(clr r21) SF_S(sbrs r17, 0) SF_S(rjmp 2f) SF_S(ld r20, X+) /* (r25:r24 still l) */
+        "2:\n\t" SF_S(lsr r17) SF_S(breq .Lu8_bodys)
+        "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r1) SF_S(ld r0, X+) SF_S(add r20, r0)
+        SF_S(adc r21, r1) SF_S(dec r17) SF_S(brne 1b)
+        ".Lu8_bodys:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (24 bits) */
-        SF_S(movw r26, r20) SF_S(mov r24, r18) SF_S(clr r22) SF_S(clr r23) /* two inputs an iteration */
-        SF_S(sbrs r24, 0) SF_S(rjmp 2f) SF_S(ld r22, X+)
-        "2:\n\t" SF_S(lsr r24) SF_S(breq 3f)
-        "1:\n\t" SF_S(ld r0, X+) SF_S(add r22, r0) SF_S(adc r23, r25) SF_S(ld r0, X+) SF_S(add r22, r0)
-        SF_S(adc r23, r25) SF_S(dec r24) SF_S(brne 1b)
-        "3:\n\t" SF_S(clr r24) SF_S(lsr r23) SF_S(ror r22) SF_S(ror r24)
-        SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r22) SF_S(sbc r17, r23)
+        SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
+        SF_S(clr r0) SF_S(clr r1) SF_S(clr r17) SF_S(sub r0, r24) SF_S(sbc r1, r20) SF_S(sbc r17, r21)
         SF_S(sts sf_mlp_off, r0) SF_S(sts sf_mlp_off + 1, r1) SF_S(sts sf_mlp_off + 2, r17)
-        SF_S(add r18, r20)
-        ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(clr r20) SF_S(clr r21) SF_S(add r18, r22)
+        ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
         SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
+                        SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
-        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_S(movw r26, r20)
+        ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
         "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
-        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
-        ".Lu8_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_u8, .-sf_layer_u8\n\t"
+        ".Lu8_done:\n\t" SF_S(ret)
         ".text\n");
 
 /* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
@@ -201,39 +245,36 @@ __asm__(".section .text.sf_layer_u8,\"ax\",@progbits\n\t"
 #define SF_MAC16S(a, b, c)                                                                                       \
     SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
     SF_S(add b, r0) SF_S(adc c, r1)
-__asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
-        ".global sf_layer_i16s\n\t"
-        ".type sf_layer_i16s, @function\n"
-        "sf_layer_i16s:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(movw r8, r14) SF_S(bst r12, 0) SF_S(movw r30, r22) SF_S(clr r25) SF_S(mov r13, r18)
+__asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
+        ".section .text.sf_layer_i16s,\"ax\",@progbits\n"
+        ".Li16s_body:\n\t" SF_LOAD(r8, r9, r16) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (x signed), modulo 2^24 */
-        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(lsl r18) SF_S(add r18, r22) SF_S(clr r22) SF_S(clr r23)
+        SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
         SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
         SF_S(clr r0) SF_S(lsr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r23:r22:r0 (mod 2^24) */
         SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23)
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3)
-        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
-        ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(mov r19, r16) SF_S(clr r20) SF_S(clr r21)
+        ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
-        SF_S(cp r26, r18) SF_S(breq 4f) SF_S(rjmp 1b) "4:\n\t"
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24)
-                        SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rcall sf_rq24))
+        SF_S(cpse r26, r18) SF_S(rjmp 1b) /* (the body is beyond a branch's reach) */
+        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
+                        SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
-        ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_S(movw r26, r20)
+        ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
-        ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_S(movw r26, r20) SF_INIT3(r14, r15, r16)
+        ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
-        ".Li16s_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_i16s, .-sf_layer_i16s\n\t"
+        ".Li16s_done:\n\t" SF_S(ret)
         ".text\n");
 
 /* int16 inputs: V = r14..r17 row 0, r10..r13 row 1, r6..r9 row 2, r2..r5 row 3; the record
@@ -242,22 +283,19 @@ __asm__(".section .text.sf_layer_i16s,\"ax\",@progbits\n\t"
 #define SF_GROUP_END_I16(...)                                                                                    \
     SF_S(movw r26, r30) SF_S(lds r30, sf_mlp_rec) SF_S(lds r31, sf_mlp_rec + 1) __VA_ARGS__                       \
     SF_S(sts sf_mlp_rec, r30) SF_S(sts sf_mlp_rec + 1, r31) SF_S(movw r30, r26)
-__asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
-        ".global sf_layer_i16\n\t"
-        ".type sf_layer_i16, @function\n"
-        "sf_layer_i16:\n\t" SF_PUSH_ALL
-        SF_S(movw r28, r24) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(bst r12, 0)
-        SF_S(movw r30, r22) SF_S(clr r25)
+__asm__(SF_ENTRIES(sf_dense_i16_u8, sf_dense_i16_i16, .Li16_body)
+        ".section .text.sf_layer_i16,\"ax\",@progbits\n"
+        ".Li16_body:\n\t" SF_LOAD(r14, r15, r16) SF_S(sts sf_mlp_rec, r14) SF_S(sts sf_mlp_rec + 1, r15) SF_S(clr r25)
         /* -128 * sum x (x signed; the sum in 24 bits, the correction in 32) */
-        SF_S(movw r26, r20) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
+        SF_S(movw r26, r22) SF_S(mov r19, r18) SF_S(clr r22) SF_S(clr r23) SF_S(clr r24)
         "1:\n\t" SF_S(ld r0, X+) SF_S(ld r1, X+) SF_S(add r22, r0) SF_S(adc r23, r1) SF_S(adc r24, r25)
         SF_S(sbrc r1, 7) SF_S(dec r24) SF_S(dec r19) SF_S(brne 1b)
         SF_S(clr r0) SF_S(asr r24) SF_S(ror r23) SF_S(ror r22) SF_S(ror r0) /* 128 * sum = r24:r23:r22:r0 */
         SF_S(clr r1) SF_S(clr r2) SF_S(clr r3) SF_S(clr r4)
         SF_S(sub r1, r0) SF_S(sbc r2, r22) SF_S(sbc r3, r23) SF_S(sbc r4, r24)
         SF_S(sts sf_mlp_off, r1) SF_S(sts sf_mlp_off + 1, r2) SF_S(sts sf_mlp_off + 2, r3) SF_S(sts sf_mlp_off + 3, r4)
-        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(add r18, r20)
-        ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_S(movw r26, r20)
+        SF_S(mov r19, r16) SF_S(lsl r18) SF_S(lds r0, sf_mlp_x) SF_S(add r18, r0)
+        ".Li16_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16_g2) "2:\n\t" SF_XBASE
         SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12) SF_COPY4(r6, r8) SF_COPY4(r2, r4)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_MAC16(r6, r7, r8, r9)
         SF_MAC16(r2, r3, r4, r5) SF_S(cp r26, r18) SF_S(brne 1b)
@@ -265,17 +303,44 @@ __asm__(".section .text.sf_layer_i16,\"ax\",@progbits\n\t"
                          SF_S(movw r14, r6) SF_S(movw r16, r8) SF_S(rcall sf_rq32)
                          SF_S(movw r14, r2) SF_S(movw r16, r4) SF_S(rcall sf_rq32))
         SF_S(subi r19, 4) SF_S(rjmp .Li16_g4)
-        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_S(movw r26, r20)
+        ".Li16_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16_g1) SF_XBASE
         SF_INIT4(r14, r15, r16, r17) SF_COPY4(r10, r12)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_MAC16(r10, r11, r12, r13) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32) SF_S(movw r14, r10) SF_S(movw r16, r12) SF_S(rcall sf_rq32))
         SF_S(subi r19, 2)
-        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16_done) SF_S(movw r26, r20) SF_INIT4(r14, r15, r16, r17)
+        ".Li16_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16_done) SF_XBASE SF_INIT4(r14, r15, r16, r17)
         "1:\n\t" SF_LD16 SF_MAC16(r14, r15, r16, r17) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_I16(SF_S(rcall sf_rq32))
-        ".Li16_done:\n\t" SF_S(clr r1) SF_POP_ALL SF_S(ret)
-        ".size sf_layer_i16, .-sf_layer_i16\n\t"
+        ".Li16_done:\n\t" SF_S(ret)
         ".text\n");
+
+/* Three layers in one call (sf_mlp.h): an entry per kind of first layer (each in its own section,
+ * so only the one used is linked) puts that layer's body in Z and layer 1's in X: with the sum of
+ * its inputs handed on from the 24-bit first layer's stores (.Lu8_bodys), summed anew after the
+ * 32-bit one (whose stores do not keep it). The registers are saved once; the later layers'
+ * arguments are pushed in the order they are popped (layer 2's y and x, layer 1's y, x, l and
+ * body; l pushed again for layer 2). */
+#define SF_FWD3(name, body0, body1)                                                                            \
+    ".section .text." #name ",\"ax\",@progbits\n\t.global " #name "\n\t.type " #name ", @function\n" #name   \
+    ":\n\t" SF_S(ldi r30, pm_lo8(body0)) SF_S(ldi r31, pm_hi8(body0)) SF_S(ldi r26, pm_lo8(body1))             \
+    SF_S(ldi r27, pm_hi8(body1)) SF_S(rjmp .Lfw) ".size " #name ", .-" #name "\n\t"
+__asm__(SF_FWD3(sf_mlp_forward3, .Li16s_body, .Lu8_bodys) SF_FWD3(sf_mlp_forward3_32, .Li16_body, .Lu8_body)
+        ".section .text.sf_mlp_fwd3,\"ax\",@progbits\n"
+        ".Lfw:\n\t" SF_PUSH_ALL
+        SF_S(push r16) SF_S(push r17) SF_S(push r18) SF_S(push r19) SF_S(push r18) SF_S(push r19) SF_S(push r20)
+        SF_S(push r21) SF_S(push r24) SF_S(push r25) SF_S(push r26) SF_S(push r27)
+        SF_S(movw r28, r20) SF_S(clt) SF_S(icall) /* layer 0: x = in, y = a */
+        SF_S(pop r31) SF_S(pop r30) SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22)
+        SF_S(pop r29) SF_S(pop r28) SF_S(push r24) SF_S(push r25) SF_S(icall) /* layer 1: x = a, y = b (T clear) */
+        SF_S(pop r25) SF_S(pop r24) SF_S(adiw r24, 10) SF_S(pop r23) SF_S(pop r22) SF_S(pop r29) SF_S(pop r28)
+        SF_S(set) SF_S(rcall .Lu8_bodys) /* layer 2: x = b, y = out */
+        SF_S(clr r1) SF_POP_ALL SF_S(ret)
+        ".text\n");
+
+#include <stddef.h>
+_Static_assert(sizeof(sf_layer_t) == 10 && offsetof(sf_layer_t, rec) == 2 && offsetof(sf_layer_t, n_in) == 4 &&
+                   offsetof(sf_layer_t, n_out) == 5,
+               "the assembly loads the layer table at these offsets");
 
 #else
 /* The portable path: the same integers, the same flash layout. */
@@ -379,19 +444,27 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
 #endif
 
 /* On the AVR the bounds are the ones the exporter emits (ReLU [0, 255], PWM [-255, 255];
- * export/cgen.py refuses others); the host build requantises to any [lo, hi]. */
-#ifdef __AVR__
-#define SF_DENSE(l, x, y, in16, out16)                                                                           \
-    ((in16) == 2   ? sf_layer_i16s((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)) \
-     : (in16) == 1 ? sf_layer_i16((y), (l)->wu, (const int16_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16))  \
-                   : sf_layer_u8((y), (l)->wu, (const uint8_t *)(x), (l)->n_in, (l)->n_out, (l)->rec, (out16)))
-#else
-#define SF_DENSE(l, x, y, in16, out16) dense((l), (x), (y), (in16) != 0, (in16) != 1, (out16))
-#endif
+ * export/cgen.py refuses others) and the sf_dense_* functions are the assembly entries above; the
+ * host build requantises to any [lo, hi]. */
+#ifndef __AVR__
+void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dense(l, x, y, 1, 0, 0); }
+void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 0, 1); }
+void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { dense(l, x, y, 1, 1, 0); }
+void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { dense(l, x, y, 1, 1, 1); }
+void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { dense(l, x, y, 0, 1, 0); }
+void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { dense(l, x, y, 0, 1, 1); }
 
-void sf_dense_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 1, 0); }
-void sf_dense_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 1, 1); }
-void sf_dense24_i16_u8(const sf_layer_t *l, const int16_t *x, uint8_t *y) { SF_DENSE(l, x, y, 2, 0); }
-void sf_dense24_i16_i16(const sf_layer_t *l, const int16_t *x, int16_t *y) { SF_DENSE(l, x, y, 2, 1); }
-void sf_dense_u8_u8(const sf_layer_t *l, const uint8_t *x, uint8_t *y) { SF_DENSE(l, x, y, 0, 0); }
-void sf_dense_u8_i16(const sf_layer_t *l, const uint8_t *x, int16_t *y) { SF_DENSE(l, x, y, 0, 1); }
+void sf_mlp_forward3(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out)
+{
+    sf_dense24_i16_u8(&l[0], in, a);
+    sf_dense_u8_u8(&l[1], a, b);
+    sf_dense_u8_i16(&l[2], b, out);
+}
+
+void sf_mlp_forward3_32(const sf_layer_t *l, const int16_t *in, uint8_t *a, uint8_t *b, int16_t *out)
+{
+    sf_dense_i16_u8(&l[0], in, a);
+    sf_dense_u8_u8(&l[1], a, b);
+    sf_dense_u8_i16(&l[2], b, out);
+}
+#endif

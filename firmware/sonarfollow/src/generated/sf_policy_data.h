@@ -23,7 +23,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0xDFB0B66BUL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0x4FA13909UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 892u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
@@ -82,7 +82,7 @@ static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
     35, 209, 201, 12, 16, 201, 142, 235, 12, 16,
     134, 121, 245, 11, 32, 60, 171, 229, 11, 32,
     118, 216, 29, 10, 64, 97, 72, 248, 12, 16,
-    72, 95, 213, 11, 32, 0, 0, 0, 0, 0,
+    72, 95, 213, 11, 32, 0, 0, 0, 1, 128,
     222, 88, 194, 6, 4, 116, 170, 23, 10, 64,
 };
 
@@ -148,13 +148,12 @@ static SF_MODEL_CONST int16_t sf_golden_out[16] SF_PROGMEM = {
 #define SF_POLICY_REGIONS(X) X(sf_w0) X(sf_r0) X(sf_w1) X(sf_r1) X(sf_w2) X(sf_r2) X(sf_golden_in) X(sf_golden_out)
 #define SF_POLICY_LAYERS_POINT_RIGHT() (sf_layers[0].wu == sf_w0 && sf_layers[0].rec == sf_r0 && sf_layers[1].wu == sf_w1 && sf_layers[1].rec == sf_r1 && sf_layers[2].wu == sf_w2 && sf_layers[2].rec == sf_r2)
 
-static inline void sf_policy_forward(const int16_t *in, int16_t *out)
+/* one out-of-line copy: sf_policy_run and the self-test share it */
+static __attribute__((noinline, unused)) void sf_policy_forward(const int16_t *in, int16_t *out)
 {
-    uint8_t a[SF_POLICY_MAX_HIDDEN];
-    uint8_t b[SF_POLICY_MAX_HIDDEN];
-    sf_dense24_i16_u8(&sf_layers[0], in, a);
-    sf_dense_u8_u8(&sf_layers[1], a, b);
-    sf_dense_u8_i16(&sf_layers[2], b, out);
+    static uint8_t a[SF_POLICY_MAX_HIDDEN]; /* static: no stack frame to set up (the same RAM) */
+    static uint8_t b[SF_POLICY_MAX_HIDDEN];
+    sf_mlp_forward3(sf_layers, in, a, b, out);
 }
 
 #endif /* SF_POLICY_DATA_IMPL */
