@@ -189,7 +189,7 @@ def load_header_model(header: str | Path):
     weights and row records undone from the kernel's flash layout (``export/cgen.py``), the
     observation from its ``SF_OBS_FEATURES``. Checked: the header's own CRC-32 and observation
     signature must come out of what was read."""
-    from sonarfollow.export.cgen import group_sizes, model_crc32
+    from sonarfollow.export.cgen import model_crc32, rows_from_records, weights_from_kernel
     from sonarfollow.export.quantize import QLayer, QuantModel
 
     path = Path(header)
@@ -212,25 +212,12 @@ def load_header_model(header: str | Path):
         raise TelemetryError(f"{path}: no layer table (sf_layers)")
     layers = []
     for i, n_in, n_out, lo, hi in table:
-        n_in, n_out = int(n_in), int(n_out)
-        wu = _c_array(text, f"sf_w{i}")
-        w, r, k = np.zeros((n_out, n_in), np.int64), 0, 0
-        for g in group_sizes(n_out):
-            w[r:r + g] = wu[k:k + n_in * g].reshape(n_in, g).T - 128
-            r, k = r + g, k + n_in * g
-        rec = _c_array(text, f"sf_r{i}").astype(np.uint8)
-        n_rec = len(rec) // max(n_out, 1)  # 5: a 24-bit layer (the bias's low 3 bytes), 6: 32-bit
-        if n_rec not in (5, 6) or len(rec) != n_rec * n_out:
-            raise TelemetryError(f"{path}: sf_r{i} has {len(rec)} bytes, not 5 or 6 per row of {n_out}")
-        rec = rec.reshape(n_out, n_rec)
-        kb = np.zeros((n_out, 4), np.uint8)
-        kb[:, :n_rec - 2] = rec[:, :n_rec - 2]
-        kb = kb.view("<i4").reshape(-1).astype(np.int64)
-        b = kb + 32768 * (w + 128).sum(axis=1) if i == "0" else kb
-        if n_rec == 5:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
-            b = ((b & 0xFFFFFF) ^ 0x800000) - 0x800000
-        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), rec[:, n_rec - 2].astype(np.uint8),
-                             int(lo), int(hi)))
+        try:  # the flash layout undone by cgen's own inverses
+            w = weights_from_kernel(_c_array(text, f"sf_w{i}"), int(n_out), int(n_in))
+            b, shift = rows_from_records(_c_array(text, f"sf_r{i}").astype(np.uint8), w, int16_inputs=i == "0")
+        except ValueError as e:
+            raise TelemetryError(f"{path}: layer {i}: {e}") from None
+        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), shift.astype(np.uint8), int(lo), int(hi)))
     n_golden = int(_c_define(text, "SF_POLICY_N_GOLDEN"))
     q = QuantModel(layers, spec, [], _c_define(text, "SF_POLICY_SHA256").strip('"'),
                    _c_array(text, "sf_golden_in").reshape(n_golden, -1),

@@ -68,6 +68,18 @@ def kernel_weights(w: np.ndarray) -> np.ndarray:
     return np.concatenate(parts)
 
 
+def weights_from_kernel(wu: np.ndarray, n_out: int, n_in: int) -> np.ndarray:
+    """The weight matrix (out, in) back from its flash layout: the inverse of :func:`kernel_weights`."""
+    wu = np.asarray(wu, dtype=np.int64).reshape(-1)
+    if len(wu) != n_out * n_in:
+        raise ValueError(f"{len(wu)} weight bytes for a layer of {n_out} x {n_in}")
+    w, r, k = np.zeros((n_out, n_in), np.int64), 0, 0
+    for g in group_sizes(n_out):
+        w[r:r + g] = wu[k:k + n_in * g].reshape(n_in, g).T - 128
+        r, k = r + g, k + n_in * g
+    return w
+
+
 ACC24_MAX = 2**23 - 1
 """uint8-input layers accumulate in 24 bits on the AVR (and an int16-input layer does when it
 can): every value w·x + b a row can take must fit."""
@@ -198,6 +210,27 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
     rec[:, n - 2] = s
     rec[:, n - 1] = multiplier(s, acc_bits)
     return rec.reshape(-1)
+
+
+def rows_from_records(rec: np.ndarray, w: np.ndarray, int16_inputs: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(bias, shift) of a layer's rows back from its flash records: the inverse of
+    :func:`row_records` (the record size says the accumulator width). A constant row comes back
+    as :func:`fast_constants` stored it (shift 1, bias 2b: the same outputs)."""
+    w = np.asarray(w, dtype=np.int64)
+    n_out = w.shape[0]
+    rec = np.asarray(rec, dtype=np.uint8).reshape(-1)
+    n = len(rec) // max(n_out, 1)
+    if n not in REC_BYTES.values() or len(rec) != n * n_out:
+        raise ValueError(f"{len(rec)} record bytes, not {' or '.join(map(str, REC_BYTES.values()))} per row of {n_out}")
+    rec = rec.reshape(n_out, n)
+    kb = np.zeros((n_out, 4), np.uint8)
+    kb[:, :n - 2] = rec[:, :n - 2]
+    b = kb.view("<i4").reshape(-1).astype(np.int64)
+    if int16_inputs:
+        b = b + 32768 * (w + 128).sum(axis=1)  # the +32768 input offset :func:`kernel_bias` folded in
+    if n == REC_BYTES[24]:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
+        b = ((b & 0xFFFFFF) ^ 0x800000) - 0x800000
+    return b, rec[:, n - 2].astype(np.int64)
 
 
 def layer_records(q: QuantModel, layers: list[QLayer] | None = None) -> list[np.ndarray]:

@@ -171,3 +171,22 @@ def test_constant_rows_are_recorded_for_the_inline_requantisation():
     rec = row_records(w, b, s, int16_inputs=False).reshape(4, 5)
     assert rec[:, 3].tolist() == [1, 1, 0, 3]  # the shift byte
     assert rec[0, :3].tolist() == [510 & 255, 510 >> 8, 0]
+
+
+@pytest.mark.parametrize("n_out, n_in, int16_inputs, acc_bits", [(16, 12, True, 24), (7, 12, True, 32), (5, 16, False, 24)])
+def test_the_flash_layout_reads_back_through_cgens_inverses(n_out, n_in, int16_inputs, acc_bits):
+    """What the telemetry replays is decoded by cgen itself: layout and records round-trip."""
+    from sonarfollow.export import cgen
+
+    rng = np.random.default_rng(n_out)
+    w = rng.integers(-128, 128, (n_out, n_in))
+    b = rng.integers(-2**12, 2**12, n_out) if acc_bits == 24 else rng.integers(-2**28, 2**28, n_out)
+    s = rng.integers(1, 20, n_out)
+    assert np.array_equal(cgen.weights_from_kernel(cgen.kernel_weights(w), n_out, n_in), w)
+    rec = cgen.row_records(w, b, s, int16_inputs=int16_inputs, acc_bits=acc_bits)
+    b2, s2 = cgen.rows_from_records(rec, w, int16_inputs=int16_inputs)
+    assert np.array_equal(b2, b) and np.array_equal(s2, s)
+    with pytest.raises(ValueError, match="record bytes"):
+        cgen.rows_from_records(rec[:-1], w, int16_inputs=int16_inputs)
+    with pytest.raises(ValueError, match="weight bytes"):
+        cgen.weights_from_kernel(cgen.kernel_weights(w)[1:], n_out, n_in)
