@@ -5,6 +5,9 @@ train:
   n_envs: 8
   vec_env: batched
   env_config: configs/env/randomized.yaml
+  env_overrides:
+    randomization:
+      nominal_prob: 0.25
   policy:
     actor:
     - 16
@@ -174,6 +177,7 @@ env:
       temperature_c:
       - 0.0
       - 35.0
+    nominal_prob: 0.25
   episode:
     duration_s: 30.0
     scenarios:
