@@ -63,6 +63,12 @@ def _tune_s_path(args) -> int:
     return main(args.seeds, args.write, args.env_config)
 
 
+def _compare(args) -> int:
+    from sonarfollow.agents.compare import main
+
+    return main(args.groups, args.seeds, args.workers, args.out)
+
+
 def _ship(args) -> int:
     from sonarfollow.export.ship import ship
 
@@ -172,6 +178,13 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--write", action="store_true", help="write the best into configs/agents/s_path.yaml")
     u.add_argument("--env-config", default=None)
     u.set_defaults(func=_tune_s_path)
+
+    c = sub.add_parser("compare", help="compare training configs' runs on validation seeds, nominal and randomised worlds")
+    c.add_argument("groups", nargs="+", metavar="NAME=RUN[,RUN...]", help="a config's runs (folders or .zip)")
+    c.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
+    c.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    c.add_argument("--out", default=None, help="write the results as JSON here")
+    c.set_defaults(func=_compare)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
     s.add_argument("run", help="training run folder")

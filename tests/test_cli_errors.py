@@ -80,6 +80,8 @@ CASES = {
     "run missing config": (["run", "--config", "{d}/nope.yaml"], "configuration file not found"),
     "run unknown stage": (["run", "--stage", "nope", "--out", "{d}/pipe"], "unknown stage 'nope'"),
     "ship not a run": (["ship", "{d}/nope"], "model not found"),
+    "compare without a name": (["compare", "{d}/history2.zip"], "is not NAME=RUN[,RUN...]"),
+    "compare missing run": (["compare", "a={d}/nope"], "a: no run or model at"),
 }
 
 

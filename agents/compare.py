@@ -1,0 +1,77 @@
+"""``sonarfollow compare``: choose between training configs (or models) without the suite.
+
+Every run's kept model is evaluated in the nominal world and in seeded randomised worlds on
+validation seeds apart from the suite, the robustness suite and the 6 per scenario that chose the
+checkpoints during training (``VALIDATION_SEED_BASE + 100`` on); per config, the mean, min and
+max over its runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics
+behind it."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from sonarfollow.agents.evaluate import VALIDATION_SEED_BASE, run_suite, summarise
+from sonarfollow.agents.train import score
+from sonarfollow.envs.config import ConfigError, load_env_config
+
+SEED_BASE = VALIDATION_SEED_BASE + 100
+WORLDS = (("nominal", False), ("randomised", True))
+KEYS = ("score", "rms_gap_m", "in_band", "collision_rate", "lost_rate")
+
+
+def parse_groups(specs: list[str]) -> dict[str, list[Path]]:
+    """``NAME=RUN[,RUN...]`` (each a run folder or model .zip) into {name: runs}."""
+    groups: dict[str, list[Path]] = {}
+    for spec in specs:
+        name, sep, runs = spec.partition("=")
+        if not sep or not name or not runs:
+            raise ConfigError(f"compare: {spec!r} is not NAME=RUN[,RUN...]")
+        for r in runs.split(","):
+            if not Path(r).exists():
+                raise ConfigError(f"compare: {name}: no run or model at {r}")
+            groups.setdefault(name, []).append(Path(r))
+    return groups
+
+
+def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None = None,
+            progress: bool = True) -> dict:
+    """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario)."""
+    out: dict = {}
+    for name, runs in groups.items():
+        for run in runs:
+            row = {}
+            for world, rob in WORLDS:
+                eps = run_suite(str(run), load_env_config(), seeds=seeds, robustness=rob, seed_base=SEED_BASE,
+                                workers=workers, progress=progress, desc=f"{name} {run.name} {world}")
+                s = summarise(eps, bootstrap=0)
+                row[world] = {"score": score(s), **{k: s[k] for k in KEYS[1:]}}
+            out.setdefault(name, {})[str(run)] = row
+    return out
+
+
+def table(results: dict) -> str:
+    lines = ["| config | world | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
+    for name, runs in results.items():
+        for world, _ in WORLDS:
+            cells = []
+            for k in KEYS:
+                v = [r[world][k] for r in runs.values()]
+                cells.append(f"{sum(v) / len(v):.3f} ({min(v):.3f}–{max(v):.3f})")
+            lines.append(f"| {name} ({len(runs)}) | {world} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(specs: list[str], seeds: int, workers: int | None, out: str | None) -> int:
+    groups = parse_groups(specs)
+    results = compare(groups, seeds, workers)
+    text = table(results)
+    print(text)
+    if out:
+        p = Path(out)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(p.suffix + ".tmp")
+        tmp.write_text(json.dumps(results, indent=1) + "\n")
+        os.replace(tmp, p)
+    return 0

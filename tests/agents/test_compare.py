@@ -1,0 +1,21 @@
+"""``sonarfollow compare``: configs' runs on validation seeds, never the suite's."""
+
+import json
+
+from sonarfollow.agents import compare as cmp
+from sonarfollow.agents.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE
+from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
+from sonarfollow.export.actor import DEFAULT_MODEL
+
+
+def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, capsys):
+    assert cmp.SEED_BASE not in (EVAL_SEED_BASE, ROBUSTNESS_SEED_BASE) and cmp.SEED_BASE >= VALIDATION_SEED_BASE + 6
+    out = tmp_path / "cmp.json"
+    assert cmp.main([f"shipped={DEFAULT_MODEL}", f"again={DEFAULT_MODEL},{DEFAULT_MODEL}"], seeds=1, workers=1,
+                    out=str(out)) == 0
+    res = json.loads(out.read_text())
+    one = res["shipped"][str(DEFAULT_MODEL)]
+    assert set(one) == {"nominal", "randomised"} and one["nominal"] != one["randomised"]  # two different worlds
+    assert res["again"][str(DEFAULT_MODEL)] == one  # seeded: the same figures again
+    printed = capsys.readouterr().out
+    assert "| shipped (1) | nominal |" in printed and "| again (1) | randomised |" in printed
