@@ -180,21 +180,22 @@ class Pipeline:
             return self._eval("oracle", "oracle")
 
         def train():
-            from sonarfollow.agents.train import load_train_config, train as do_train
+            from sonarfollow.agents.train import load_configs, train as do_train
 
             overrides = self.cfg.quick.train if self.quick else {}
             if self.cfg.env_config or self.quick:
                 env_yaml = self.dir / "env_override.yaml"
                 env_yaml.write_text(yaml.safe_dump(env_json))
                 overrides = deep_merge(overrides, {"env_config": str(env_yaml)})
-            for seed in self.cfg.train_seeds:  # fail before any work on a bad config
-                load_train_config(self.train_cfg_path, deep_merge(overrides, {"seed": seed}))
+            # every seed's configs read once, before any work: a bad one fails here, and files edited
+            # while the stage runs do not reach its later seeds
+            configs = {seed: load_configs(self.train_cfg_path, deep_merge(overrides, {"seed": seed}))
+                       for seed in self.cfg.train_seeds}
             runs = {}
             for seed in self.cfg.train_seeds:
                 tmp = self.dir / "train.partial"
                 shutil.rmtree(tmp, ignore_errors=True)
-                run_dir = do_train(self.train_cfg_path, runs_dir=tmp, overrides=deep_merge(overrides, {"seed": seed}),
-                                   final_eval=False)
+                run_dir = do_train(self.train_cfg_path, runs_dir=tmp, final_eval=False, configs=configs[seed])
                 final = self.dir / "train_runs" / f"seed{seed}"
                 shutil.rmtree(final, ignore_errors=True)
                 final.parent.mkdir(exist_ok=True)

@@ -132,6 +132,12 @@ def _train_v1_to_v2(data: dict) -> dict:
 TRAIN_MIGRATIONS = {1: _train_v1_to_v2}
 
 
+def load_configs(config: str | Path | None = None, overrides: dict | None = None) -> tuple[TrainConfig, EnvConfig]:
+    """The training config and the env config it trains in (its ``env_config`` and ``env_overrides``)."""
+    cfg = load_train_config(config, overrides)
+    return cfg, load_env_config(config_path(cfg.env_config) if cfg.env_config else None, cfg.env_overrides or None)
+
+
 def ppo_kwargs(p: PPOParams) -> dict:
     """SB3 ``PPO`` keyword arguments of the config (the schedule built from its two rates)."""
     kw = p.model_dump(exclude={"learning_rate_final"})
@@ -391,8 +397,11 @@ def run_suite_with(agent, env_cfg: EnvConfig, seeds: int):
 # -- the command -----------------------------------------------------------------------------------
 def train(config: str | Path | None = None, resume: str | Path | None = None, runs_dir: str | Path = "runs",
           overrides: dict | None = None, final_eval: bool = True, workers: int | None = None,
-          on_eval: Callable[[int, float], None] | None = None) -> Path:
-    """``on_eval(step, score)`` is called after each periodic evaluation (its best model saved)."""
+          on_eval: Callable[[int, float], None] | None = None,
+          configs: tuple[TrainConfig, EnvConfig] | None = None) -> Path:
+    """``on_eval(step, score)`` is called after each periodic evaluation (its best model saved).
+    ``configs``: the training and env configs already loaded (``config`` then only names the
+    run), so that files edited while a multi-seed job runs do not reach its later seeds."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -418,8 +427,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         state = _read_json(state_path) if state_path.is_file() else {}
         meta = _read_json(run_dir / "meta.json")
     else:
-        cfg = load_train_config(config, overrides)  # validated before anything is built
-        env_cfg = load_env_config(config_path(cfg.env_config) if cfg.env_config else None, cfg.env_overrides or None)
+        cfg, env_cfg = configs or load_configs(config, overrides)  # validated before anything is built
         stem = Path(config or DEFAULT_TRAIN_CONFIG).stem
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = new_run_dir(Path(runs_dir), f"{ENV_ID}__{stem}__{cfg.seed}__{stamp}")
@@ -533,10 +541,10 @@ def train_seeds(config: str | Path | None, seeds: list[int], runs_dir: str | Pat
     seed and the mean, min and max of every metric — a claim about training holds for fresh runs."""
     from sonarfollow.agents.evaluate import multi_seed_table
 
-    for seed in seeds:  # every config is valid before the first run starts
-        load_train_config(config, deep_merge(overrides or {}, {"seed": seed}))
-    runs = [train(config, runs_dir=runs_dir, overrides=deep_merge(overrides or {}, {"seed": seed}), workers=workers)
-            for seed in seeds]
+    # every config read and validated once, before the first run starts: edits of the files while
+    # the job runs do not reach its later seeds
+    configs = [load_configs(config, deep_merge(overrides or {}, {"seed": seed})) for seed in seeds]
+    runs = [train(config, runs_dir=runs_dir, workers=workers, configs=c) for c in configs]
     finals = {str(seed): json.loads((r / "meta.json").read_text())["final"] for seed, r in zip(seeds, runs)}
     text = ("## PPO on the full suite, every seed\n\n" + multi_seed_table({k: v["ppo"] for k, v in finals.items()})
             + "\n\n## S-path on the same episodes\n\n"

@@ -163,3 +163,21 @@ def test_env_overrides_shape_the_training_world_only(tmp_path, short_env):
         tr.train(overrides={**TINY, "env_overrides": {"randomization": {"nominal_prb": 0.5}}},
                  runs_dir=tmp_path / "bad", final_eval=False)
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # nothing half-written
+
+
+def test_a_multi_seed_job_reads_its_configs_once(tmp_path, short_env, monkeypatch):
+    """A config edited (here: broken) while train --seeds runs does not reach its later seeds."""
+    conf = tmp_path / "mine.yaml"
+    conf.write_text(yaml.safe_dump({**TINY, "env_config": short_env}))
+    real = tr.train
+
+    def train_then_edit(*a, **kw):
+        run = real(*a, **kw)
+        conf.write_text("total_timesteps: 2048\nn_envz: 3\n")
+        return run
+
+    monkeypatch.setattr(tr, "train", train_then_edit)
+    runs = tr.train_seeds(str(conf), [0, 1], tmp_path / "runs")
+    saved = [yaml.safe_load((r / "config.yaml").read_text())["train"] for r in runs]
+    assert [s["seed"] for s in saved] == [0, 1] and all(s["total_timesteps"] == 1024 for s in saved)
+    assert runs[1].name.startswith("SonarFollow-v0__mine__1__")
