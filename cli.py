@@ -66,7 +66,7 @@ def _tune_s_path(args) -> int:
 def _compare(args) -> int:
     from sonarfollow.agents.compare import main
 
-    return main(args.groups, args.seeds, args.workers, args.out)
+    return main(args.groups, args.seeds, args.workers, args.out, args.env_config)
 
 
 def _ship(args) -> int:
@@ -184,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
     c.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     c.add_argument("--out", default=None, help="write the results as JSON here")
+    c.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (e.g. another observation)")
     c.set_defaults(func=_compare)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")

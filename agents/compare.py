@@ -36,14 +36,16 @@ def parse_groups(specs: list[str]) -> dict[str, list[Path]]:
 
 
 def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None = None,
-            progress: bool = True) -> dict:
-    """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario)."""
+            progress: bool = True, env_config: str | None = None) -> dict:
+    """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario), in the
+    env config's world (``env_config``: a partial YAML over the default) and randomised."""
+    env_cfg = load_env_config(env_config)
     out: dict = {}
     for name, runs in groups.items():
         for run in runs:
             row = {}
             for world, rob in WORLDS:
-                eps = run_suite(str(run), load_env_config(), seeds=seeds, robustness=rob, seed_base=SEED_BASE,
+                eps = run_suite(str(run), env_cfg, seeds=seeds, robustness=rob, seed_base=SEED_BASE,
                                 workers=workers, progress=progress, desc=f"{name} {run.name} {world}")
                 s = summarise(eps, bootstrap=0)
                 row[world] = {"score": score(s), **{k: s[k] for k in KEYS[1:]}}
@@ -63,9 +65,9 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(specs: list[str], seeds: int, workers: int | None, out: str | None) -> int:
+def main(specs: list[str], seeds: int, workers: int | None, out: str | None, env_config: str | None = None) -> int:
     groups = parse_groups(specs)
-    results = compare(groups, seeds, workers)
+    results = compare(groups, seeds, workers, env_config=env_config)
     text = table(results)
     print(text)
     if out:

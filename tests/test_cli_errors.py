@@ -82,6 +82,8 @@ CASES = {
     "ship not a run": (["ship", "{d}/nope"], "model not found"),
     "compare without a name": (["compare", "{d}/history2.zip"], "is not NAME=RUN[,RUN...]"),
     "compare missing run": (["compare", "a={d}/nope"], "a: no run or model at"),
+    "compare missing env config": (["compare", "a={d}/history2.zip", "--env-config", "{d}/nope.yaml"],
+                                   "configuration file not found"),
 }
 
 
