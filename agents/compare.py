@@ -8,12 +8,10 @@ behind it."""
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 from sonarfollow.agents.evaluate import VALIDATION_SEED_BASE, run_suite, summarise
-from sonarfollow.agents.train import score
+from sonarfollow.agents.train import _atomic_json, score
 from sonarfollow.envs.config import ConfigError, load_env_config
 
 SEED_BASE = VALIDATION_SEED_BASE + 100
@@ -71,9 +69,6 @@ def main(specs: list[str], seeds: int, workers: int | None, out: str | None, env
     text = table(results)
     print(text)
     if out:
-        p = Path(out)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_suffix(p.suffix + ".tmp")
-        tmp.write_text(json.dumps(results, indent=1) + "\n")
-        os.replace(tmp, p)
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        _atomic_json(results, Path(out))  # training's own atomic JSON write
     return 0
