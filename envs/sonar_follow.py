@@ -152,6 +152,16 @@ class SonarFollowEnv(gym.Env):
             self.render()
         return obs, info
 
+    def set_nominal_prob(self, p: float) -> None:
+        """From the next reset on, the share of randomised episodes run in the nominal world
+        (``randomization.nominal_prob``; training's curriculum moves it). The episode under way
+        keeps its world."""
+        p = float(p)
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"nominal_prob must be within [0, 1], got {p}")
+        rnd = self.cfg.randomization.model_copy(update={"nominal_prob": p})
+        self.cfg = self.cfg.model_copy(update={"randomization": rnd})
+
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")

@@ -181,3 +181,27 @@ def test_a_multi_seed_job_reads_its_configs_once(tmp_path, short_env, monkeypatc
     saved = [yaml.safe_load((r / "config.yaml").read_text())["train"] for r in runs]
     assert [s["seed"] for s in saved] == [0, 1] and all(s["total_timesteps"] == 1024 for s in saved)
     assert runs[1].name.startswith("SonarFollow-v0__mine__1__")
+
+
+def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
+    """``nominal_ramp_steps``: the share of nominal episodes falls 1 → nominal_prob, logged per
+    rollout; a ramp over a world that is not randomised is refused before anything is built."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    over = {**TINY, "env_config": "configs/env/randomized.yaml", "nominal_ramp_steps": 1024,
+            "env_overrides": {"episode": {"duration_s": 2.0}, "randomization": {"nominal_prob": 0.25}},
+            "ppo": {**TINY["ppo"], "n_steps": 64, "batch_size": 64}}
+    cfg, env_cfg = tr.load_configs(overrides=over)
+    assert [tr.nominal_share(cfg, env_cfg, s) for s in (0, 512, 1024, 5000)] == [1.0, 0.625, 0.25, 0.25]
+    off = tr.load_train_config(overrides={"nominal_ramp_steps": 0})
+    assert tr.nominal_share(off, env_cfg, 0) == 0.25
+    run = tr.train(overrides=over, runs_dir=tmp_path / "runs", final_eval=False)
+    (events,) = list((run / "tb").rglob("events.*"))
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    logged = [e.value for e in acc.Scalars("train/nominal_share")]
+    assert len(logged) >= 3 and logged[0] > logged[-1] and all(b <= a for a, b in zip(logged, logged[1:]))
+    assert logged[-1] == pytest.approx(0.25, abs=0.2)
+    with pytest.raises(ConfigError, match="nominal_ramp_steps: 1024 .* not randomised"):
+        tr.train(overrides={**TINY, "env_config": None, "nominal_ramp_steps": 1024}, runs_dir=tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()

@@ -74,3 +74,18 @@ def test_randomisation_moves_speed_and_turn_rate_not_only_torque():
     assert turns.min() < -0.2 and turns.max() > 0.2
 
 
+
+
+def test_the_env_moves_its_nominal_share_from_the_next_reset_on():
+    import pytest
+
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    env = SonarFollowEnv(load_env_config(RANDOMIZED, {"randomization": {"nominal_prob": 0.25}}))
+    env.set_nominal_prob(1.0)
+    assert all(env.reset(seed=s)[0] is not None and env.world.params.nominal for s in range(12))
+    env.set_nominal_prob(0.0)
+    assert sum(env.reset(seed=s)[0] is not None and env.world.params.nominal for s in range(12)) == 0
+    for bad in (1.5, -0.1, math.nan):
+        with pytest.raises(ValueError, match="nominal_prob must be within"):
+            env.set_nominal_prob(bad)
