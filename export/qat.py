@@ -35,6 +35,7 @@ Deterministic: seeded from one seed, float64, torch on one thread.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -197,6 +198,9 @@ def training_env_config(model_path: str | Path | None, fallback):
         return fallback
     run_cfg = Path(model_path).parent / "config.yaml"
     if not run_cfg.is_file():
+        warnings.warn(f"{model_path}: no config.yaml beside it (a training run writes one), so int8 is calibrated "
+                      f"and fine-tuned in the given env config, not in the world the model was trained in",
+                      RuntimeWarning, stacklevel=2)
         return fallback
     from sonarfollow.config import read_yaml
     from sonarfollow.envs.config import env_config_from_saved

@@ -107,7 +107,8 @@ def test_qat_with_clip_point_search_returns_the_model_of_its_clip_points(small_a
 
 def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
     model = tmp_path / "best_model.zip"
-    assert training_env_config(model, env_cfg) is env_cfg  # no config.yaml: the fallback
+    with pytest.warns(RuntimeWarning, match="no config.yaml beside it"):
+        assert training_env_config(model, env_cfg) is env_cfg  # no config.yaml: the fallback, said
     randomized = load_env_config(Path(sonarfollow.__file__).parent / "configs" / "env" / "randomized.yaml")
     (tmp_path / "config.yaml").write_text(yaml.safe_dump({"train": {}, "env": dump_env_config(randomized)}))
     got = training_env_config(model, env_cfg)
