@@ -37,7 +37,7 @@ from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb
 from sonarfollow.agents.evaluate import (VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
                                          summarise, write_results)
 from sonarfollow.envs import ENV_ID
-from sonarfollow.config import CONFIG_DIR, ConfigError, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
+from sonarfollow.config import CONFIG_DIR, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
 from sonarfollow.envs.config import EnvConfig, dump_env_config, env_config_from_saved, load_env_config
 
 DEFAULT_TRAIN_CONFIG = CONFIG_DIR / "train" / "ppo.yaml"
@@ -113,7 +113,7 @@ class TrainConfig(StrictModel):
     nominal_ramp_steps: int = Field(default=0, ge=0)
     """A curriculum over the randomisation (0: off): the share of training episodes run in the
     nominal world falls linearly from 1 at step 0 to the env's ``randomization.nominal_prob`` at
-    this step, and stays there (:func:`nominal_share`)."""
+    this step, and stays there (:func:`nominal_share`); nothing over a world without randomisation."""
     policy: PolicyConfig
     ppo: PPOParams
     behaviour_cloning: BCConfig
@@ -139,18 +139,20 @@ TRAIN_MIGRATIONS = {1: _train_v1_to_v2}
 def load_configs(config: str | Path | None = None, overrides: dict | None = None) -> tuple[TrainConfig, EnvConfig]:
     """The training config and the env config it trains in (its ``env_config`` and ``env_overrides``)."""
     cfg = load_train_config(config, overrides)
-    env_cfg = load_env_config(config_path(cfg.env_config) if cfg.env_config else None, cfg.env_overrides or None)
-    if cfg.nominal_ramp_steps and not env_cfg.randomization.enabled:
-        raise ConfigError(f"nominal_ramp_steps: {cfg.nominal_ramp_steps} ramps the randomisation in, but the "
-                         f"training world ({cfg.env_config or 'the nominal world'}) is not randomised")
-    return cfg, env_cfg
+    return cfg, load_env_config(config_path(cfg.env_config) if cfg.env_config else None, cfg.env_overrides or None)
+
+
+def ramps(cfg: TrainConfig, env_cfg: EnvConfig) -> bool:
+    """Whether the training world's randomisation is phased in (a ramp, over a randomised world:
+    over the nominal world there is nothing to phase in, as ``nominal_prob`` does nothing there)."""
+    return cfg.nominal_ramp_steps > 0 and env_cfg.randomization.enabled
 
 
 def nominal_share(cfg: TrainConfig, env_cfg: EnvConfig, step: int) -> float:
     """The share of nominal episodes at training step ``step``: 1 → ``nominal_prob`` linearly
     over ``nominal_ramp_steps``, then ``nominal_prob`` (without a ramp, always ``nominal_prob``)."""
     end = env_cfg.randomization.nominal_prob
-    if cfg.nominal_ramp_steps == 0 or step >= cfg.nominal_ramp_steps:
+    if not ramps(cfg, env_cfg) or step >= cfg.nominal_ramp_steps:
         return end
     return end + (1.0 - end) * (1.0 - step / cfg.nominal_ramp_steps)
 
@@ -346,7 +348,7 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
                 self._evaluate()  # the warm-started actor is a candidate for best too
 
         def _on_rollout_start(self) -> None:
-            if cfg.nominal_ramp_steps:
+            if ramps(cfg, env_cfg):
                 share = nominal_share(cfg, env_cfg, self.num_timesteps)
                 self.training_env.env_method("set_nominal_prob", share)
                 self.logger.record("train/nominal_share", share)
@@ -506,7 +508,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                 meta["bc"] = {"samples": len(obs), "final_mse": loss, "dagger_iterations": bc.dagger_iterations}
                 print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
                       f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
-        if cfg.nominal_ramp_steps:  # before learn() resets the envs: their first episodes are drawn with it
+        if ramps(cfg, env_cfg):  # before learn() resets the envs: their first episodes are drawn with it
             venv.env_method("set_nominal_prob", nominal_share(cfg, env_cfg, model.num_timesteps))
         remaining = cfg.total_timesteps - model.num_timesteps
         cb = _make_callback(run_dir, cfg, env_cfg, state, cfg.total_timesteps, on_eval)

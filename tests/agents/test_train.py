@@ -185,7 +185,7 @@ def test_a_multi_seed_job_reads_its_configs_once(tmp_path, short_env, monkeypatc
 
 def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
     """``nominal_ramp_steps``: the share of nominal episodes falls 1 → nominal_prob, logged per
-    rollout; a ramp over a world that is not randomised is refused before anything is built."""
+    rollout; over a world that is not randomised it does nothing."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     over = {**TINY, "env_config": "configs/env/randomized.yaml", "nominal_ramp_steps": 1024,
@@ -202,6 +202,5 @@ def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
     logged = [e.value for e in acc.Scalars("train/nominal_share")]
     assert len(logged) >= 3 and logged[0] > logged[-1] and all(b <= a for a, b in zip(logged, logged[1:]))
     assert logged[-1] == pytest.approx(0.25, abs=0.2)
-    with pytest.raises(ConfigError, match="nominal_ramp_steps: 1024 .* not randomised"):
-        tr.train(overrides={**TINY, "env_config": None, "nominal_ramp_steps": 1024}, runs_dir=tmp_path / "bad")
-    assert not (tmp_path / "bad").exists()
+    nominal = tr.load_configs(overrides={"env_config": None, "nominal_ramp_steps": 1024})
+    assert not tr.ramps(*nominal) and tr.nominal_share(*nominal, 0) == 0.25  # nothing to phase in
