@@ -45,7 +45,7 @@ STAGE_SOURCES = {
               "configs/agents", "export/actor.py"],
     "evaluate": [*WORLD, *EVALUATION, "agents/ppo.py", "export/actor.py"],
     "export": [*WORLD, "export"],
-    "int8": [*WORLD, *EVALUATION, "export", "agents/int8.py", "firmware/sonarfollow/src/sf_mlp.c",
+    "int8": [*WORLD, *EVALUATION, "export", "agents/int8.py", "agents/telemetry.py", "firmware/sonarfollow/src/sf_mlp.c",
              "firmware/sonarfollow/src/sf_mlp.h"],
     "firmware": ["contract.py", "firmware/sonarfollow", "firmware/Makefile", "firmware/arduino.mk"],
     "loop": [*WORLD, *EVALUATION, "agents/firmware_agent.py", "firmware/sim/harness.c"],
@@ -224,8 +224,15 @@ class Pipeline:
             return {k: meta[k] for k in ("sizes", "flash_bytes", "sram_bytes", "error_rollouts", "error_random",
                                          "model_sha256")}
 
+        def exported():
+            """The model the export stage wrote, read back from its header (what is flashed), not
+            quantised again."""
+            from sonarfollow.agents.telemetry import load_header_model
+
+            return {"kernel": "c", "quant_model": load_header_model(export_dir / "sf_policy_data.h")}
+
         def evaluate_int8():
-            return self._eval(f"int8:{self.model}", "int8-host", kernel="c", qat=self.cfg.qat)
+            return self._eval(f"int8:{self.model}", "int8-host", **exported())
 
         def every_seed():
             """The suite for every training seed's model, float and int8 (the chosen one's
@@ -265,7 +272,7 @@ class Pipeline:
             elf = fw_dir / "policy" / "sonarfollow.elf"
             out = {}
             for key, spec, kw in (("baseline", "s-path", {}), ("oracle", "oracle", {}), ("evaluate", str(self.model), {}),
-                                  ("int8", f"int8:{self.model}", {"kernel": "c", "qat": self.cfg.qat}), ("loop", "firmware", {"elf": str(elf)})):
+                                  ("int8", f"int8:{self.model}", exported()), ("loop", "firmware", {"elf": str(elf)})):
                 out[key] = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["overall"]
             return out
 
@@ -288,8 +295,8 @@ class Pipeline:
                   lambda: [self.dir / "eval" / "ppo-float" / "metrics.json"]),
             Stage("export", "quantise to int8 and export C", lambda: [self.model, env_json, self.cfg.qat, *src("export")], export,
                   lambda: [export_dir / "sf_policy_data.h"]),
-            Stage("int8", "evaluate int8 through the C kernel", lambda: [self.model, export_dir / "sf_policy_data.h", env_json, self.seeds,
-                                                                         self.cfg.qat, *src("int8")], evaluate_int8,
+            Stage("int8", "evaluate the exported int8 model through the C kernel",
+                  lambda: [export_dir / "sf_policy_data.h", env_json, self.seeds, *src("int8")], evaluate_int8,
                   lambda: [self.dir / "eval" / "int8-host" / "metrics.json"]),
             *([] if self.from_shipped else [
                 Stage("seeds", "evaluate every training seed (float and int8)",
@@ -301,8 +308,8 @@ class Pipeline:
                                                                           *src("loop")], in_the_loop,
                   lambda: [self.dir / "eval" / "firmware" / "metrics.json"]),
             Stage("robustness", "every controller in randomised worlds (the robustness suite)",
-                  lambda: [self.model, fw_dir / "policy" / "sonarfollow.elf", env_json, self.seeds, self.cfg.qat,
-                          *src("robustness")],
+                  lambda: [self.model, export_dir / "sf_policy_data.h", fw_dir / "policy" / "sonarfollow.elf", env_json,
+                          self.seeds, *src("robustness")],
                   robustness, lambda: [self.dir / "eval" / "robustness"]),
         ]
 

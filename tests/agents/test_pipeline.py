@@ -68,6 +68,22 @@ def test_a_failing_stage_says_which_and_how_to_rerun(quick_run, monkeypatch):
         again.run()
 
 
+def test_the_int8_stage_evaluates_the_exported_header(quick_run, monkeypatch):
+    """What the int8 stage scores is the header the export wrote (and the firmware holds), read
+    back, not the model quantised a second time."""
+    import sonarfollow.agents.int8 as int8
+
+    pipe, _ = quick_run
+
+    def no_quantising(*a, **k):
+        raise AssertionError("the int8 stage quantised the model again")
+
+    monkeypatch.setattr(int8, "quantize_model", no_quantising)
+    again = Pipeline(quick=True, out=pipe.dir)
+    again.run("int8")
+    assert again.state["int8"]["result"]["overall"] == pipe.state["int8"]["result"]["overall"]
+
+
 def test_unknown_stage_is_refused(quick_run):
     from sonarfollow.envs.config import ConfigError
 
