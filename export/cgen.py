@@ -140,9 +140,11 @@ def acc24(q: QuantModel) -> bool:
     return bool(reach(l.w, l.b, *input_range(q)).max(initial=0) <= ACC24_MAX)
 
 
-def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
-    """The bias as stored: for int16 inputs the kernel offsets each input by +32768 (to multiply
-    unsigned), so -32768 · sum_i (w + 128) is folded in here. Refuses a layer whose kernel
+def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, offset_inputs: bool | None = None) -> np.ndarray:
+    """The bias as stored: for int16 inputs in 32-bit accumulators (``offset_inputs``, the
+    default for int16 inputs) the kernel offsets each input by +32768 (to multiply unsigned), so
+    -32768 · sum_i (w + 128) is folded in here; the 24-bit int16 layer multiplies the signed high
+    byte (MULSU) and needs no fold (pass ``offset_inputs=False``). Refuses a layer whose kernel
     sums could leave int32 at any step: the dot product of offset inputs (< n · 65536 · 255),
     the input-sum correction (128 · sum x) and the folded bias; and a uint8-input layer with a
     row whose w·x + b can leave the AVR kernel's 24-bit accumulators."""
@@ -150,7 +152,8 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool) -> np.ndarray:
     kb = np.asarray(b, dtype=np.int64).copy()
     n = w.shape[1]
     if int16_inputs:
-        kb -= 32768 * (w + 128).sum(axis=1)
+        if int16_inputs if offset_inputs is None else offset_inputs:
+            kb -= 32768 * (w + 128).sum(axis=1)
         x_max, dot_max = 32768, n * 65535 * 255
     else:
         r = reach(w, kb, np.zeros(n), np.full(n, 255))
@@ -203,7 +206,8 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
     if np.any((s < 0) | (s > 31)):
         raise ValueError("a requantisation shift is outside 0..31")
     s, b = fast_constants(w, b, s)
-    kb = kernel_bias(w, b, int16_inputs).astype("<i4").view(np.uint8).reshape(-1, 4)
+    kb = kernel_bias(w, b, int16_inputs, offset_inputs=int16_inputs and acc_bits == 32)
+    kb = kb.astype("<i4").view(np.uint8).reshape(-1, 4)
     n = REC_BYTES[acc_bits]
     rec = np.zeros((len(kb), n), dtype=np.uint8)
     rec[:, :n - 2] = kb[:, :n - 2]
@@ -226,8 +230,8 @@ def rows_from_records(rec: np.ndarray, w: np.ndarray, int16_inputs: bool) -> tup
     kb = np.zeros((n_out, 4), np.uint8)
     kb[:, :n - 2] = rec[:, :n - 2]
     b = kb.view("<i4").reshape(-1).astype(np.int64)
-    if int16_inputs:
-        b = b + 32768 * (w + 128).sum(axis=1)  # the +32768 input offset :func:`kernel_bias` folded in
+    if int16_inputs and n == REC_BYTES[32]:  # the +32768 input offset :func:`kernel_bias` folded in
+        b = b + 32768 * (w + 128).sum(axis=1)
     if n == REC_BYTES[24]:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
         b = ((b & 0xFFFFFF) ^ 0x800000) - 0x800000
     return b, rec[:, n - 2].astype(np.int64)
@@ -252,7 +256,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * actor digest: {q.source_digest}",
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
         " * of 4/2/1 interleaved by input), per row a record: the bias (first layer:",
-        " * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
+        " * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
         " * shift, multiplier; a row saturated for every input",
         " * stored as that constant (weights 0, shift 0);",
         " * uint8 activations,",

@@ -241,10 +241,14 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
 /* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
  * within 24 bits over the inputs' whole range (export/cgen.py: then the sums are exact modulo
  * 2^24 and so is the result): the uint8 layer's registers, two multiplies per weight (12
- * cycles), two inputs per iteration (r13 = n_in, bit 0 the entry). */
+ * cycles): the low byte of x unsigned, its high byte signed (MULSU; the product lands on the
+ * top two bytes, whose sums are exact modulo 2^24 without sign extension), so x needs no offset;
+ * the weight in r17 (MULSU takes r16..r23); two inputs per iteration (r13 = n_in, bit 0 the
+ * entry). */
 #define SF_MAC16S(a, b, c)                                                                                       \
-    SF_S(lpm r24, Z+) SF_S(mul r24, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mul r24, r23)     \
+    SF_S(lpm r17, Z+) SF_S(mul r17, r22) SF_S(add a, r0) SF_S(adc b, r1) SF_S(adc c, r25) SF_S(mulsu r23, r17)   \
     SF_S(add b, r0) SF_S(adc c, r1)
+#define SF_LD16S SF_S(ld r22, X+) SF_S(ld r23, X+)
 __asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
         ".section .text.sf_layer_i16s,\"ax\",@progbits\n"
         ".Li16s_body:\n\t" SF_LOAD(r8, r9, r16) SF_S(clr r25) SF_S(mov r13, r18)
@@ -260,19 +264,19 @@ __asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
         ".Li16s_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Li16s_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
-        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
-        "3:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
+        "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
+        "3:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         SF_S(cpse r26, r18) SF_S(rjmp 1b) /* (the body is beyond a branch's reach) */
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
         ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
-        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
+        "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
         ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_XBASE SF_INIT3(r14, r15, r16)
-        "1:\n\t" SF_LD16 SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
+        "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall sf_rq24))
         ".Li16s_done:\n\t" SF_S(ret)
         ".text\n");
@@ -362,13 +366,14 @@ static void dots_u8(int32_t *acc, const uint8_t *wu, const uint8_t *x, uint8_t n
     }
 }
 
-static void dots_i16(int32_t *acc, const uint8_t *wu, const int16_t *x, uint8_t n, uint8_t n_out)
+/* offset: x + 32768 (the 32-bit layer's unsigned inputs), else x as it is (the 24-bit layer's) */
+static void dots_i16(int32_t *acc, const uint8_t *wu, const int16_t *x, uint8_t n, uint8_t n_out, uint8_t offset)
 {
     for (uint8_t left = n_out; left > 0u;) {
         const uint8_t g = left >= 4u ? 4u : (left >= 2u ? 2u : 1u);
         uint32_t u[4] = {0, 0, 0, 0};
         for (uint8_t i = 0; i < n; i++) {
-            const uint32_t xu = (uint16_t)((uint16_t)x[i] ^ 0x8000u);
+            const uint32_t xu = offset ? (uint16_t)((uint16_t)x[i] ^ 0x8000u) : (uint32_t)(int32_t)x[i];
             for (uint8_t k = 0; k < g; k++) {
                 u[k] += SF_READ_U8(wu) * xu;
                 wu++;
@@ -418,7 +423,7 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
     int32_t off;
     if (in16) {
         off = 128 * sum_i16((const int16_t *)x, n_in);
-        dots_i16(acc, l->wu, (const int16_t *)x, n_in, n_out);
+        dots_i16(acc, l->wu, (const int16_t *)x, n_in, n_out, (uint8_t)!acc24);
     } else {
         off = 128 * sum_u8((const uint8_t *)x, n_in);
         dots_u8(acc, l->wu, (const uint8_t *)x, n_in, n_out);

@@ -6,8 +6,9 @@
  *
  * Weights are stored offset-binary, wu = w + 128 (0..255): on the AVR an unsigned 8x8 MUL then
  * needs no sign extension, and sum_i w*x = sum_i wu*x - 128 * sum_i x, where sum_i x is
- * computed once per layer; int16 inputs are offset to unsigned too (x + 32768, the exporter
- * folds -32768 * sum_i wu into that layer's bias). Rows are stored in groups of 4, then 2,
+ * computed once per layer; int16 inputs into 32-bit accumulators are offset to unsigned too
+ * (x + 32768, the exporter folds -32768 * sum_i wu into that layer's bias), in 24-bit ones
+ * (sf_dense24_*) their signed high byte is multiplied signed (no fold). Rows are stored in groups of 4, then 2,
  * then 1, each group's weights interleaved input by input (export/cgen.py:kernel_weights).
  * Functions are named sf_dense_<input type>_<output type> (sf_dense24_*: int16 inputs in 24-bit
  * accumulators, for layers the exporter checked; uint8 inputs are 24-bit always); a row record's

@@ -4,7 +4,7 @@
  * actor digest: 7d4e9b0739eaff5f4cf501e3327cd71c2f0e38eeaaa7cb3a3ba247a6fcddb47a
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
  * of 4/2/1 interleaved by input), per row a record: the bias (first layer:
- * -32768 * sum(w + 128) folded in; 3 bytes in 24-bit layers, 4 in a 32-bit one),
+ * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),
  * shift, multiplier; a row saturated for every input
  * stored as that constant (weights 0, shift 0);
  * uint8 activations,
@@ -23,7 +23,7 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0x8B011A2EUL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_CRC32 0xFE031DB5UL /* over every model byte, see sf_policy.c */
 #define SF_POLICY_MODEL_BYTES 892u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
@@ -76,14 +76,14 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
 };
 
 static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
-    80, 26, 56, 9, 128, 171, 236, 33, 12, 16,
-    131, 63, 14, 13, 8, 169, 221, 108, 9, 128,
-    208, 74, 55, 11, 32, 30, 166, 240, 11, 32,
-    15, 63, 174, 11, 32, 87, 146, 0, 11, 32,
-    188, 9, 174, 12, 16, 147, 246, 62, 12, 16,
-    193, 242, 8, 10, 64, 146, 49, 68, 10, 64,
-    38, 142, 169, 12, 16, 251, 37, 77, 8, 1,
-    245, 142, 64, 8, 1, 130, 239, 231, 10, 64,
+    80, 154, 1, 9, 128, 171, 236, 1, 12, 16,
+    131, 63, 6, 13, 8, 169, 93, 3, 9, 128,
+    208, 74, 0, 11, 32, 30, 166, 255, 11, 32,
+    15, 191, 253, 11, 32, 87, 18, 1, 11, 32,
+    188, 137, 252, 12, 16, 147, 118, 1, 12, 16,
+    193, 242, 255, 10, 64, 146, 177, 1, 10, 64,
+    38, 14, 255, 12, 16, 251, 37, 2, 8, 1,
+    245, 142, 0, 8, 1, 130, 239, 254, 10, 64,
 };
 
 static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
