@@ -19,9 +19,10 @@ from tests.firmware.conftest import make_firmware
 
 pytestmark = pytest.mark.skipif(shutil.which("simavr") is None, reason="no simavr")
 
-# 4-row groups with even inputs (two per iteration) and odd inputs, 2- and 1-row groups, one and
-# two hidden layers, 8 and 16 inputs
-SHAPES = [(8, (16, 16)), (16, (32, 32)), (8, (17, 3)), (16, (5,)), (8, (1, 7))]
+# 4-row groups with even and odd inputs (the int16 loop takes two an iteration) and, in uint8
+# layers (four an iteration), every n_in mod 4: 16, 32 (0), 1 (of (1, 7)), 6 (of (6, 10)), 31 (3:
+# the shift sweep below); 2- and 1-row groups, one and two hidden layers, 8 and 16 inputs
+SHAPES = [(8, (16, 16)), (16, (32, 32)), (8, (17, 3)), (16, (5,)), (8, (1, 7)), (8, (6, 10))]
 
 
 @pytest.mark.parametrize("n_in,hidden", SHAPES)

@@ -200,6 +200,8 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
  * picks the entry into the two-input loop), r18 the low byte of X one past the last input
  * (needs 1 <= n_in < 128), r19 the rows left, r21:r20 the sum of the outputs so far, the
  * input base in SRAM (sf_mlp_x). */
+/* one input into the four accumulators of a 4-row group */
+#define SF_U8_G4_MAC SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
 __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         ".section .text.sf_layer_u8,\"ax\",@progbits\n"
@@ -218,10 +220,11 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         SF_S(clr r20) SF_S(clr r21) SF_S(add r18, r22)
         ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
-        SF_S(sbrc r13, 0) SF_S(rjmp 3f)
-        "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
-        "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
-        SF_S(cp r26, r18) SF_S(brne 1b)
+        /* four inputs an iteration, entered by n_in mod 4 (0: 5, 3: 6, 2: 7, 1: 8) */
+        SF_S(sbrs r13, 1) SF_S(rjmp 4f) SF_S(sbrs r13, 0) SF_S(rjmp 7f) SF_S(rjmp 6f)
+        "4:\n\t" SF_S(sbrc r13, 0) SF_S(rjmp 8f)
+        "5:\n\t" SF_U8_G4_MAC "6:\n\t" SF_U8_G4_MAC "7:\n\t" SF_U8_G4_MAC "8:\n\t" SF_U8_G4_MAC
+        SF_S(cpse r26, r18) SF_S(rjmp 5b) /* (the body is beyond a branch's reach) */
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
