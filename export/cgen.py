@@ -171,7 +171,43 @@ def kernel_bias(w: np.ndarray, b: np.ndarray, int16_inputs: bool, offset_inputs:
 REC_BYTES = {24: 5, 32: 6}
 """Bytes per row record, by the layer's accumulator width: the kernel bias (little-endian; in
 24-bit layers its low three bytes, as the sums are exact modulo 2^24), the shift s, the
-multiplier m (:func:`multiplier`)."""
+multiplier m (:func:`multiplier`). A ReLU layer of 24 bits stores :data:`REC_RELU24` bytes."""
+
+REC_RELU24 = 4
+"""Bytes per row record of a ReLU (uint8-output) layer in 24-bit accumulators: the bias's low
+three bytes and one shift code (:func:`shift_code`), which the AVR's inline requantisation
+uses as its multiplier."""
+
+SLOW_CODE = 0xE0
+"""Shift codes from here on are s + 0xE0 (:func:`shift_code`)."""
+
+
+def shift_code(shift: np.ndarray) -> np.ndarray:
+    """The one-byte shift code of a 24-bit ReLU row: for 1 <= s <= 8 the multiplier itself,
+    k = 2^(8 − s) (0x01..0x80: the AVR keeps hi((v mod 2^16) · k)); for 9 <= s <= 15,
+    k = 0x80 | 2^(15 − s) (0x81..0xC0: the multiplier 2^(16 − s) is 2k mod 256, on v's upper
+    16 bits); any other shift (0, 16..31: the kernel's slow path) k = 0xE0 + s."""
+    s = np.asarray(shift, dtype=np.int64)
+    if np.any((s < 0) | (s > 31)):
+        raise ValueError("a requantisation shift is outside 0..31")
+    lo, hi = (s >= 1) & (s <= 8), (s >= 9) & (s <= 15)
+    return np.where(lo, 1 << np.clip(8 - s, 0, 7), np.where(hi, 0x80 | (1 << np.clip(15 - s, 0, 6)), SLOW_CODE + s))
+
+
+def shift_from_code(code: np.ndarray) -> np.ndarray:
+    """The shifts back from :func:`shift_code`'s bytes (any 0xE0 + s: the slow path computes
+    every shift); refuses a byte that is no shift code, naming its row."""
+    k = np.asarray(code, dtype=np.int64).reshape(-1)
+    pow2 = (k > 0) & (k & (k - 1) == 0)
+    low = k & 0x7F
+    lo = pow2 & (k <= 0x80)
+    hi = (k > 0x80) & (low <= 0x40) & (low & (low - 1) == 0)
+    bad = ~(lo | hi | (k >= SLOW_CODE))
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise ValueError(f"row {r}: 0x{int(k[r]):02X} is not a shift code")
+    log2 = lambda v: np.log2(np.maximum(v, 1)).round().astype(np.int64)  # noqa: E731 (exact powers of two)
+    return np.where(lo, 8 - log2(k), np.where(hi, 15 - log2(low), k - SLOW_CODE))
 
 
 def multiplier(shift: np.ndarray, acc_bits: int) -> np.ndarray:
@@ -195,10 +231,10 @@ def fast_constants(w: np.ndarray, b: np.ndarray, shift: np.ndarray) -> tuple[np.
 
 
 def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: bool,
-                acc_bits: int | None = None) -> np.ndarray:
-    """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each), as bytes; the
-    accumulators are 24 bits for uint8 inputs, 32 for int16 inputs unless ``acc_bits`` says 24
-    (:func:`acc24`)."""
+                acc_bits: int | None = None, relu: bool = False) -> np.ndarray:
+    """The flash records of a layer's rows (``REC_BYTES[acc_bits]`` each, :data:`REC_RELU24`
+    for a ``relu`` layer of 24 bits), as bytes; the accumulators are 24 bits for uint8 inputs,
+    32 for int16 inputs unless ``acc_bits`` says 24 (:func:`acc24`)."""
     acc_bits = acc_bits or (32 if int16_inputs else 24)
     if acc_bits not in REC_BYTES or (acc_bits == 32 and not int16_inputs):
         raise ValueError(f"accumulators of {acc_bits} bits: the kernel has 24 (any layer) and 32 (int16 inputs)")
@@ -208,6 +244,11 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
     s, b = fast_constants(w, b, s)
     kb = kernel_bias(w, b, int16_inputs, offset_inputs=int16_inputs and acc_bits == 32)
     kb = kb.astype("<i4").view(np.uint8).reshape(-1, 4)
+    if relu and acc_bits == 24:
+        rec = np.zeros((len(kb), REC_RELU24), dtype=np.uint8)
+        rec[:, :3] = kb[:, :3]
+        rec[:, 3] = shift_code(s)
+        return rec.reshape(-1)
     n = REC_BYTES[acc_bits]
     rec = np.zeros((len(kb), n), dtype=np.uint8)
     rec[:, :n - 2] = kb[:, :n - 2]
@@ -218,22 +259,27 @@ def row_records(w: np.ndarray, b: np.ndarray, shift: np.ndarray, int16_inputs: b
 
 def rows_from_records(rec: np.ndarray, w: np.ndarray, int16_inputs: bool) -> tuple[np.ndarray, np.ndarray]:
     """(bias, shift) of a layer's rows back from its flash records: the inverse of
-    :func:`row_records` (the record size says the accumulator width). A constant row comes back
-    as :func:`fast_constants` stored it (shift 1, bias 2b: the same outputs)."""
+    :func:`row_records` (the record size says the accumulator width, and 4 bytes a 24-bit ReLU
+    layer's shift code). A constant row comes back as :func:`fast_constants` stored it (shift 1,
+    bias 2b: the same outputs)."""
     w = np.asarray(w, dtype=np.int64)
     n_out = w.shape[0]
     rec = np.asarray(rec, dtype=np.uint8).reshape(-1)
     n = len(rec) // max(n_out, 1)
-    if n not in REC_BYTES.values() or len(rec) != n * n_out:
-        raise ValueError(f"{len(rec)} record bytes, not {' or '.join(map(str, REC_BYTES.values()))} per row of {n_out}")
+    sizes = (REC_RELU24, *REC_BYTES.values())
+    if n not in sizes or len(rec) != n * n_out:
+        raise ValueError(f"{len(rec)} record bytes, not {' or '.join(map(str, sizes))} per row of {n_out}")
     rec = rec.reshape(n_out, n)
+    bias_bytes = 3 if n == REC_RELU24 else n - 2
     kb = np.zeros((n_out, 4), np.uint8)
-    kb[:, :n - 2] = rec[:, :n - 2]
+    kb[:, :bias_bytes] = rec[:, :bias_bytes]
     b = kb.view("<i4").reshape(-1).astype(np.int64)
     if int16_inputs and n == REC_BYTES[32]:  # the +32768 input offset :func:`kernel_bias` folded in
         b = b + 32768 * (w + 128).sum(axis=1)
-    if n == REC_BYTES[24]:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
+    if bias_bytes == 3:  # the bias fits 24 bits (the exporter checked): sign-extend its low 3 bytes
         b = ((b & 0xFFFFFF) ^ 0x800000) - 0x800000
+    if n == REC_RELU24:
+        return b, shift_from_code(rec[:, 3])
     return b, rec[:, n - 2].astype(np.int64)
 
 
@@ -241,8 +287,8 @@ def layer_records(q: QuantModel, layers: list[QLayer] | None = None) -> list[np.
     """Every layer's row records as the firmware holds them (of :func:`kernel_layers`)."""
     layers = kernel_layers(q) if layers is None else layers
     first = 24 if acc24(q) else 32
-    return [row_records(l.w, l.b, l.shift, int16_inputs=i == 0, acc_bits=first if i == 0 else 24)
-            for i, l in enumerate(layers)]
+    return [row_records(l.w, l.b, l.shift, int16_inputs=i == 0, acc_bits=first if i == 0 else 24,
+                        relu=i < len(layers) - 1) for i, l in enumerate(layers)]
 
 
 def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) -> str:
@@ -257,7 +303,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f" * layers: {' -> '.join(str(s) for s in sizes)} (ReLU), int8 weights (stored +128, rows in groups",
         " * of 4/2/1 interleaved by input), per row a record: the bias (first layer:",
         " * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
-        " * shift, multiplier; a row saturated for every input",
+        " * then shift and multiplier (a 24-bit ReLU layer: one shift code); a row saturated for every input",
         " * stored as that constant (weights 0, shift 0);",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",

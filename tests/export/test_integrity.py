@@ -25,7 +25,8 @@ def test_crc_in_the_header_is_the_c_codes_crc(qmodel):
     rows = sum(sizes[1:])
     weights = sum(a * b for a, b in zip(sizes, sizes[1:]))
     golden = 2 * qmodel.golden_in.size + 2 * qmodel.golden_out.size
-    rec = 5 * rows + (0 if acc24(qmodel) else sizes[1])  # 5 bytes a row in 24 bits, 6 in a 32-bit first layer
+    # 4 bytes a ReLU row in 24 bits, 5 an output (PWM) row, 6 a row of a 32-bit first layer
+    rec = 4 * (rows - sizes[-1]) + 5 * sizes[-1] + (0 if acc24(qmodel) else 2 * sizes[1])
     assert n == sum(len(d) for _, d in model_regions(qmodel)) == weights + rec + golden + 6 * len(qmodel.layers)
 
 

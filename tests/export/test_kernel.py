@@ -173,17 +173,40 @@ def test_constant_rows_are_recorded_for_the_inline_requantisation():
     assert rec[0, :3].tolist() == [510 & 255, 510 >> 8, 0]
 
 
-@pytest.mark.parametrize("n_out, n_in, int16_inputs, acc_bits", [(16, 12, True, 24), (7, 12, True, 32), (5, 16, False, 24)])
-def test_the_flash_layout_reads_back_through_cgens_inverses(n_out, n_in, int16_inputs, acc_bits):
-    """What the telemetry replays is decoded by cgen itself: layout and records round-trip."""
+def test_shift_codes_cover_every_shift_and_refuse_other_bytes():
+    """A 24-bit ReLU row's one-byte shift code: every shift 0..31 round-trips, 1..15 are the
+    multipliers the AVR uses directly, and a byte that is no code is refused with its row."""
+    from sonarfollow.export.cgen import multiplier, shift_code, shift_from_code
+
+    s = np.arange(32)
+    k = shift_code(s)
+    assert len(set(k.tolist())) == 32 and np.array_equal(shift_from_code(k), s)
+    lo, hi = (s >= 1) & (s <= 8), (s >= 9) & (s <= 15)
+    assert np.array_equal(k[lo], multiplier(s[lo], 24))  # k itself multiplies (b:a)
+    assert np.array_equal((2 * k[hi]) % 256, multiplier(s[hi], 24)) and np.all(k[hi] > 0x80)  # 2k (c:b)
+    assert np.all(k[~(lo | hi)] >= 0xE0)
+    for bad in (0x00, 0x03, 0x83, 0xC1, 0xDF):
+        with pytest.raises(ValueError, match=f"row 1: 0x{bad:02X} is not a shift code"):
+            shift_from_code([0x80, bad])
+    with pytest.raises(ValueError, match="outside 0..31"):
+        shift_code([32])
+
+
+@pytest.mark.parametrize("n_out, n_in, int16_inputs, acc_bits, relu", [
+    (16, 12, True, 24, False), (16, 12, True, 24, True), (7, 12, True, 32, True), (5, 16, False, 24, False),
+    (5, 16, False, 24, True)])
+def test_the_flash_layout_reads_back_through_cgens_inverses(n_out, n_in, int16_inputs, acc_bits, relu):
+    """What the telemetry replays is decoded by cgen itself: layout and records round-trip (4
+    bytes a row in a 24-bit ReLU layer, 5 in a 24-bit output layer, 6 in a 32-bit one)."""
     from sonarfollow.export import cgen
 
     rng = np.random.default_rng(n_out)
     w = rng.integers(-128, 128, (n_out, n_in))
     b = rng.integers(-2**12, 2**12, n_out) if acc_bits == 24 else rng.integers(-2**28, 2**28, n_out)
-    s = rng.integers(1, 20, n_out)
+    s = rng.integers(0, 32, n_out)
     assert np.array_equal(cgen.weights_from_kernel(cgen.kernel_weights(w), n_out, n_in), w)
-    rec = cgen.row_records(w, b, s, int16_inputs=int16_inputs, acc_bits=acc_bits)
+    rec = cgen.row_records(w, b, s, int16_inputs=int16_inputs, acc_bits=acc_bits, relu=relu)
+    assert len(rec) == n_out * (6 if acc_bits == 32 else 4 if relu else 5)
     b2, s2 = cgen.rows_from_records(rec, w, int16_inputs=int16_inputs)
     assert np.array_equal(b2, b) and np.array_equal(s2, s)
     with pytest.raises(ValueError, match="record bytes"):

@@ -90,26 +90,27 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 #define SF_COPY3(a, c) SF_S(movw a, r14) SF_S(mov c, r16)
 #define SF_COPY4(a, c) SF_S(movw a, r14) SF_S(movw c, r16)
 
-/* The requantisation of one row (sf_rq24: 1-row groups, PWM outputs, and the pair routine's rare
- * paths), shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
+/* The requantisation of one row (sf_rq24: PWM outputs; the core .Lrq_core: the pair routine's
+ * rare paths and sf_rq32), shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
  * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
- * record (bias int32, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
+ * record (the bias's 3 or 4 bytes, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
  * (0 | 1..8 | 9..16 | >= 17) and a multiply by m = 2^(8 - r), r = s - 8q in 1..8, keeping the
  * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output:
  * 0 if v < 0, 255 if it does not fit a byte, added to the output sum r21:r20; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
-/* one row's ReLU requantisation inline (the pair routine below): bias, then s, m from the record;
- * v < 0: 0 (to z, which skips s and m); 9 <= s <= 16: hi((c:b) * m), 255 if it does not fit a
- * byte (to sat); 1 <= s <= 8: the same on (b:a) once c = 0 (else sat); s = 0 or s >= 17 to w (the core); stores at t, adding
- * the byte to the output sum r21:r20. */
+/* one row's ReLU requantisation inline (the pair routine below): the bias, then (v < 0: 0, to z,
+ * which skips the rest) the row's shift code k (export/cgen.py:shift_code): k <= 0x80, 1 <= s <= 8,
+ * m = k: hi((b:a) * m) once c = 0; 0x81 <= k <= 0xC0, 9 <= s <= 15, m = 2k mod 256: the same on
+ * (c:b); 255 if it does not fit a byte (to sat); other shifts (k >= 0xE0: s = k - 0xE0) to w
+ * (.Lrq_slow, then the core); stores r23 at t, adding it to the output sum r21:r20. */
 #define SF_RQ_FAST(a, b, c, z, sat, w, t)                                                                       \
     SF_S(lpm r22, Z+) SF_S(add a, r22) SF_S(lpm r22, Z+) SF_S(adc b, r22) SF_S(lpm r22, Z+) SF_S(adc c, r22)     \
-    SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(lpm r22, Z+) SF_S(lpm r23, Z+) SF_S(cpi r22, 9) SF_S(brsh 1f)              \
-    SF_S(tst c) SF_S(brne sat) SF_S(tst r22) SF_S(breq w)                                                        \
-    SF_S(mul b, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul a, r23) SF_S(rjmp 2f)               \
-    "1:\n\t" SF_S(cpi r22, 17) SF_S(brsh w)                                                                    \
-    SF_S(mul c, r23) SF_S(tst r1) SF_S(brne sat) SF_S(mov r22, r0) SF_S(mul b, r23)                              \
-    "2:\n\t" SF_S(add r22, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r22) SF_S(add r20, r22) SF_S(adc r21, r25)
+    SF_S(sbrc c, 7) SF_S(rjmp z) SF_S(lpm r22, Z+) SF_S(cpi r22, 0x81) SF_S(brsh 1f)                            \
+    SF_S(tst c) SF_S(brne sat)                                                                                   \
+    SF_S(mul b, r22) SF_S(tst r1) SF_S(brne sat) SF_S(mov r23, r0) SF_S(mul a, r22) SF_S(rjmp 2f)               \
+    "1:\n\t" SF_S(cpi r22, 0xC1) SF_S(brsh w) SF_S(lsl r22)                                                    \
+    SF_S(mul c, r22) SF_S(tst r1) SF_S(brne sat) SF_S(mov r23, r0) SF_S(mul b, r22)                              \
+    "2:\n\t" SF_S(add r23, r1) SF_S(brcs sat) #t ":\n\t" SF_S(st Y+, r23) SF_S(add r20, r23) SF_S(adc r21, r25)
 __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".local sf_mlp_off\n"
         "sf_mlp_off: .skip 4\n\t"
@@ -123,6 +124,13 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".section .text.sf_mlp_enter,\"ax\",@progbits\n"
         ".Lsf_enter:\n\t" SF_PUSH_ALL SF_S(movw r28, r20) SF_S(icall) SF_S(clr r1) SF_POP_ALL SF_S(ret)
         ".section .text.sf_mlp_rq,\"ax\",@progbits\n"
+        /* a shift code k >= 0xE0 (s = k - 0xE0: 0, 16..31) into s, m for the core: m = 2^(7 - (s - 1) mod 8),
+         * 1 from s = 24 on (floor(v / 2^24) in 24 bits; s = 0 ignores m) */
+        ".Lrq_slow:\n\t" SF_S(subi r22, 0xE0) SF_S(ldi r23, 0x80) SF_S(mov r24, r22) SF_S(dec r24) SF_S(andi r24, 7)
+        "1:\n\t" SF_S(breq 2f) SF_S(lsr r23) SF_S(dec r24) SF_S(rjmp 1b)
+        "2:\n\t" SF_S(cpi r22, 24) SF_S(brlo .Lrq_core) SF_S(ldi r23, 1) SF_S(rjmp .Lrq_core)
+        /* one ReLU row (1-row groups): as the pair routine's second */
+        ".Lrq1:\n\t" SF_S(brts sf_rq24) SF_S(movw r6, r14) SF_S(mov r12, r16) SF_S(rjmp .Lg2n0)
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
         SF_S(lpm r22, Z+) SF_S(adc r16, r22) /* the bias's low 3 bytes: the sums are exact modulo 2^24 */
@@ -165,20 +173,21 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
         /* the pair routine's rare paths of its first row (within a branch's reach) */
-        ".Lg2z0:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
-        ".Lg2s0:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t0)
-        ".Lg2w0:\n\t" SF_S(rcall .Lrq_core) SF_S(rjmp .Lg2n0)
+        ".Lg2z0:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
+        ".Lg2s0:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg2t0)
+        ".Lg2w0:\n\t" SF_S(rcall .Lrq_slow) SF_S(rjmp .Lg2n0)
         ".Lg2pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp sf_rq24)
         /* Two rows at once, V = (r14, r15, r16) and (r6, r7, r12), Z at the first's record: each
-         * row's ReLU requantisation inline, no call and no move per row; 0 < s <= 16, the common
-         * case, straight through (s <= 8: the window one byte lower, (r15, r14), once v < 2^16),
-         * s = 0 or s >= 17 by the core above; PWM (T) by sf_rq24 per row. */
+         * row's ReLU requantisation inline, no call and no move per row; 1 <= s <= 15, the common
+         * case, straight through from the row's shift code (s <= 8: the window one byte lower,
+         * (r15, r14), once v < 2^16), s = 0 or s >= 16 by .Lrq_slow and the core above; PWM (T)
+         * by sf_rq24 per row (records of bias, s, m). */
         ".Lg2:\n\t" SF_S(brts .Lg2pwm)
         SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
         ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
-        ".Lg2z1:\n\t" SF_S(adiw r30, 2) SF_S(st Y+, r25) SF_S(ret)
-        ".Lg2s1:\n\t" SF_S(ldi r22, 255) SF_S(rjmp .Lg2t1)
-        ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_core)
+        ".Lg2z1:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(ret)
+        ".Lg2s1:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg2t1)
+        ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_slow)
         ".text\n");
 
 /* its 32-bit entry, in a section of its own: linked only with the 32-bit int16 layer */
@@ -237,7 +246,7 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         SF_S(subi r19, 2)
         ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lrq1))
         ".Lu8_done:\n\t" SF_S(ret)
         ".text\n");
 
@@ -280,7 +289,7 @@ __asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
         SF_S(subi r19, 2)
         ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_XBASE SF_INIT3(r14, r15, r16)
         "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
-        SF_GROUP_END_U8(SF_S(rcall sf_rq24))
+        SF_GROUP_END_U8(SF_S(rcall .Lrq1))
         ".Li16s_done:\n\t" SF_S(ret)
         ".text\n");
 
@@ -414,6 +423,20 @@ static uint32_t rec_bias(const uint8_t *r, uint8_t bytes)
     return bytes == 4u ? b | (uint32_t)SF_READ_U8(r + 3) << 24 : b;
 }
 
+/* The shift of a 24-bit ReLU row's code (export/cgen.py:shift_code): 1..8 from k = 2^(8 - s),
+ * 9..15 from k = 0x80 | 2^(15 - s), else k = 0xE0 + s. */
+static uint8_t code_shift(uint8_t k)
+{
+    if (k >= 0xE0u) {
+        return (uint8_t)(k - 0xE0u);
+    }
+    uint8_t s = k > 0x80u ? 15u : 8u;
+    for (uint8_t m = k > 0x80u ? (uint8_t)(k & 0x7Fu) : k; m > 1u; m = (uint8_t)(m >> 1)) {
+        s--;
+    }
+    return s;
+}
+
 /* One layer: the dot products of all rows (into acc), then per row the bias, the input-offset
  * correction and the requantisation to any [lo, hi]; one function for the four input/output
  * type pairs. The sums are taken modulo 2^32, or 2^24 for a 24-bit layer (acc24: its records
@@ -422,6 +445,7 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
 {
     const uint8_t n_in = l->n_in, n_out = l->n_out;
     const uint8_t bias_bytes = acc24 ? 3u : 4u;
+    const uint8_t code = acc24 && !out16; /* a 24-bit ReLU layer's records: the bias, one shift code */
     int32_t acc[SF_MLP_MAX_ROWS];
     int32_t off;
     if (in16) {
@@ -440,13 +464,14 @@ static void dense(const sf_layer_t *l, const void *x, void *y, uint8_t in16, uin
         } else {
             v = (int32_t)u; /* two's complement (gcc): the exact sum, the exporter checked it fits */
         }
-        int16_t t = sf_requant(v, SF_READ_U8(r + bias_bytes), l->lo, l->hi);
+        const uint8_t shift = code ? code_shift(SF_READ_U8(r + 3)) : SF_READ_U8(r + bias_bytes);
+        int16_t t = sf_requant(v, shift, l->lo, l->hi);
         if (out16) {
             ((int16_t *)y)[k] = t;
         } else {
             ((uint8_t *)y)[k] = (uint8_t)t;
         }
-        r += bias_bytes + 2u;
+        r += code ? 4u : bias_bytes + 2u;
     }
 }
 #endif

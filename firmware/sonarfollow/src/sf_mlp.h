@@ -29,16 +29,21 @@ extern "C" {
 /* Inputs a layer may have: the assembly's end test counts bytes of input in 8 bits. */
 #define SF_MLP_MAX_COLS 127
 /* Bytes per row record (bias, shift, multiplier): layers in 24-bit accumulators (uint8 inputs,
- * and sf_dense24_*) store the bias's low three bytes, the 32-bit int16 layer all four. */
+ * and sf_dense24_*) store the bias's low three bytes, the 32-bit int16 layer all four; a 24-bit
+ * layer with uint8 (ReLU) outputs stores the bias's three bytes and one shift code instead. */
 #define SF_MLP_REC24 5
 #define SF_MLP_REC32 6
+#define SF_MLP_REC24_RELU 4
 
 typedef struct {
     const uint8_t *wu;    /* flash: n_out x n_in weights, w + 128, in row groups (see above) */
     const uint8_t *rec;   /* flash: n_out records of SF_MLP_REC24 or SF_MLP_REC32 bytes: the kernel
                            * bias (little-endian, 3 or 4 bytes), the shift s, and m = 2^(8 - r),
                            * r = s - 8 * ((s - 1) / 8) in 1..8 (0 when s == 0; s >= 24 in 24 bits:
-                           * m of 24) */
+                           * m of 24); SF_MLP_REC24_RELU bytes in a 24-bit layer with uint8
+                           * outputs: the bias, then the shift code k (export/cgen.py:shift_code:
+                           * 1 <= s <= 8: k = 2^(8 - s); 9 <= s <= 15: 0x80 | 2^(15 - s); else
+                           * 0xE0 + s) */
     uint8_t n_in;
     uint8_t n_out;
     int16_t lo; /* saturation bounds; requires -256 <= lo and hi <= 255 (see sf_requant) */

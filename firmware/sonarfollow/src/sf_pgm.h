@@ -13,12 +13,16 @@
 #define SF_READ_U8(p) ((uint8_t)pgm_read_byte(p))
 #define SF_READ_I16(p) ((int16_t)pgm_read_word(p))
 #define SF_READ_I32(p) ((int32_t)pgm_read_dword(p))
+#define SF_READ_U16(p) ((uint16_t)pgm_read_word(p))
+#define SF_READ_PTR(p) ((const void *)pgm_read_word(p)) /* a pointer stored in flash (16 bits) */
 #else
 #define SF_PROGMEM
 #define SF_READ_I8(p) (*(const int8_t *)(p))
 #define SF_READ_U8(p) (*(const uint8_t *)(p))
 #define SF_READ_I16(p) (*(const int16_t *)(p))
 #define SF_READ_I32(p) (*(const int32_t *)(p))
+#define SF_READ_U16(p) (*(const uint16_t *)(p))
+#define SF_READ_PTR(p) (*(const void *const *)(p))
 #endif
 
 /* The model's arrays are const (in flash on the AVR); the host corruption test builds them

@@ -4,6 +4,8 @@
  * then the golden vectors bit for bit. */
 #include "sf_policy.h"
 
+#include <stddef.h>
+
 #include "sf_mlp.h"
 #include "sf_pgm.h"
 #define SF_POLICY_DATA_IMPL
@@ -23,6 +25,15 @@ _Static_assert((uint32_t)SF_POLICY_N_GOLDEN * SF_POLICY_N_IN <= 32767u &&
                    (uint32_t)SF_POLICY_N_GOLDEN * SF_POLICY_N_OUT <= 32767u,
                "golden vector indices are 16-bit");
 
+/* The layer table's dimensions in CRC order (export/cgen.py:model_regions: n_in, n_out, then lo
+ * and hi little-endian) are its bytes from n_in on, on the AVR and on the (little-endian) hosts. */
+#define SF_LAYER_DIM_BYTES 6u
+_Static_assert(offsetof(sf_layer_t, n_out) == offsetof(sf_layer_t, n_in) + 1u &&
+                   offsetof(sf_layer_t, lo) == offsetof(sf_layer_t, n_in) + 2u &&
+                   offsetof(sf_layer_t, hi) == offsetof(sf_layer_t, n_in) + 4u && sizeof(int16_t) == 2u,
+               "the CRC reads the layer dimensions as six consecutive bytes");
+_Static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "the CRC reads lo and hi as little-endian bytes");
+
 uint8_t sf_policy_n_in(void) { return SF_POLICY_N_IN; }
 uint8_t sf_policy_n_out(void) { return SF_POLICY_N_OUT; }
 
@@ -36,7 +47,7 @@ int8_t sf_policy_run(const int16_t *in, uint8_t n_in, int16_t *out, uint8_t n_ou
 }
 
 /* CRC-32 (IEEE 802.3, reflected, zlib's), bitwise: no table in flash, ~0.1 ms per byte. */
-static uint32_t crc32_byte(uint32_t c, uint8_t b)
+static __attribute__((noinline)) uint32_t crc32_byte(uint32_t c, uint8_t b)
 {
     c ^= b;
     for (uint8_t k = 0; k < 8; k++) {
@@ -53,20 +64,25 @@ static uint32_t crc32_flash(uint32_t c, const uint8_t *p, uint16_t n)
     return c;
 }
 
-#define SF_CRC_REGION(a) c = crc32_flash(c, (const uint8_t *)(a), (uint16_t)sizeof(a));
+/* the flash arrays in CRC order, as a table in flash (one call in a loop, not one per array) */
+typedef struct {
+    const void *p;
+    uint16_t n;
+} sf_region_t;
+#define SF_CRC_REGION(a) {(a), (uint16_t)sizeof(a)},
+static const sf_region_t sf_regions[] SF_PROGMEM = {SF_POLICY_REGIONS(SF_CRC_REGION)};
 
 uint32_t sf_policy_crc32(void)
 {
     uint32_t c = 0xFFFFFFFFUL;
-    SF_POLICY_REGIONS(SF_CRC_REGION)
+    for (uint8_t i = 0; i < sizeof(sf_regions) / sizeof(sf_regions[0]); i++) {
+        c = crc32_flash(c, (const uint8_t *)SF_READ_PTR(&sf_regions[i].p), SF_READ_U16(&sf_regions[i].n));
+    }
     for (uint8_t i = 0; i < SF_POLICY_N_LAYERS; i++) {
-        const sf_layer_t *l = &sf_layers[i];
-        c = crc32_byte(c, l->n_in);
-        c = crc32_byte(c, l->n_out);
-        c = crc32_byte(c, (uint8_t)((uint16_t)l->lo & 0xFFu));
-        c = crc32_byte(c, (uint8_t)((uint16_t)l->lo >> 8));
-        c = crc32_byte(c, (uint8_t)((uint16_t)l->hi & 0xFFu));
-        c = crc32_byte(c, (uint8_t)((uint16_t)l->hi >> 8));
+        const uint8_t *d = &sf_layers[i].n_in; /* n_in, n_out, lo, hi: six bytes in a row (below) */
+        for (uint8_t k = 0; k < SF_LAYER_DIM_BYTES; k++) {
+            c = crc32_byte(c, d[k]);
+        }
     }
     return ~c;
 }

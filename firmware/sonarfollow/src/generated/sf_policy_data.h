@@ -5,11 +5,11 @@
  * layers: 12 -> 16 -> 16 -> 2 (ReLU), int8 weights (stored +128, rows in groups
  * of 4/2/1 interleaved by input), per row a record: the bias (first layer:
  * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),
- * shift, multiplier; a row saturated for every input
+ * then shift and multiplier (a 24-bit ReLU layer: one shift code); a row saturated for every input
  * stored as that constant (weights 0, shift 0);
  * uint8 activations,
  * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.
- * flash (model data): 892 B; SRAM (inference buffers): 60 B */
+ * flash (model data): 860 B; SRAM (inference buffers): 60 B */
 #ifndef SF_POLICY_DATA_H
 #define SF_POLICY_DATA_H
 
@@ -23,8 +23,8 @@
 #define SF_POLICY_MAX_TICKS 5800
 #define SF_POLICY_MAX_HIDDEN 16
 #define SF_POLICY_N_GOLDEN 8
-#define SF_POLICY_CRC32 0xFE031DB5UL /* over every model byte, see sf_policy.c */
-#define SF_POLICY_MODEL_BYTES 892u
+#define SF_POLICY_CRC32 0x565022A7UL /* over every model byte, see sf_policy.c */
+#define SF_POLICY_MODEL_BYTES 860u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
 /* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
@@ -75,15 +75,15 @@ static SF_MODEL_CONST uint8_t sf_w0[192] SF_PROGMEM = {
     94, 127, 58, 121, 205, 144, 130, 100, 144, 124, 146, 202, 155, 47, 92, 108,
 };
 
-static SF_MODEL_CONST uint8_t sf_r0[80] SF_PROGMEM = {
-    80, 154, 1, 9, 128, 171, 236, 1, 12, 16,
-    131, 63, 6, 13, 8, 169, 93, 3, 9, 128,
-    208, 74, 0, 11, 32, 30, 166, 255, 11, 32,
-    15, 191, 253, 11, 32, 87, 18, 1, 11, 32,
-    188, 137, 252, 12, 16, 147, 118, 1, 12, 16,
-    193, 242, 255, 10, 64, 146, 177, 1, 10, 64,
-    38, 14, 255, 12, 16, 251, 37, 2, 8, 1,
-    245, 142, 0, 8, 1, 130, 239, 254, 10, 64,
+static SF_MODEL_CONST uint8_t sf_r0[64] SF_PROGMEM = {
+    80, 154, 1, 192, 171, 236, 1, 136,
+    131, 63, 6, 132, 169, 93, 3, 192,
+    208, 74, 0, 144, 30, 166, 255, 144,
+    15, 191, 253, 144, 87, 18, 1, 144,
+    188, 137, 252, 136, 147, 118, 1, 136,
+    193, 242, 255, 160, 146, 177, 1, 160,
+    38, 14, 255, 136, 251, 37, 2, 1,
+    245, 142, 0, 1, 130, 239, 254, 160,
 };
 
 static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
@@ -105,15 +105,15 @@ static SF_MODEL_CONST uint8_t sf_w1[256] SF_PROGMEM = {
     128, 79, 122, 125, 127, 83, 130, 124, 130, 117, 118, 89, 123, 97, 157, 86,
 };
 
-static SF_MODEL_CONST uint8_t sf_r1[80] SF_PROGMEM = {
-    253, 8, 0, 6, 4, 154, 1, 0, 6, 4,
-    147, 1, 0, 7, 2, 215, 0, 0, 3, 32,
-    121, 3, 0, 4, 16, 205, 11, 0, 6, 4,
-    201, 21, 0, 7, 2, 179, 6, 0, 7, 2,
-    177, 1, 0, 7, 2, 62, 20, 0, 7, 2,
-    140, 6, 0, 5, 8, 174, 243, 255, 6, 4,
-    153, 2, 0, 2, 64, 168, 3, 0, 6, 4,
-    125, 1, 0, 7, 2, 134, 10, 0, 7, 2,
+static SF_MODEL_CONST uint8_t sf_r1[64] SF_PROGMEM = {
+    253, 8, 0, 4, 154, 1, 0, 4,
+    147, 1, 0, 2, 215, 0, 0, 32,
+    121, 3, 0, 16, 205, 11, 0, 4,
+    201, 21, 0, 2, 179, 6, 0, 2,
+    177, 1, 0, 2, 62, 20, 0, 2,
+    140, 6, 0, 8, 174, 243, 255, 4,
+    153, 2, 0, 64, 168, 3, 0, 4,
+    125, 1, 0, 2, 134, 10, 0, 2,
 };
 
 static SF_MODEL_CONST uint8_t sf_w2[32] SF_PROGMEM = {
