@@ -213,14 +213,16 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
 #define SF_U8_G4_MAC SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
 #define SF_GROUP_END_U8(...) SF_S(movw r26, r30) SF_S(movw r30, r8) __VA_ARGS__ SF_S(movw r8, r30) SF_S(movw r30, r26)
 __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
-        ".section .text.sf_layer_u8,\"ax\",@progbits\n"
         /* the body: the sum of the inputs into r21:r20 (two an iteration), then .Lu8_bodys, which
-         * takes it given */
+         * takes it given (in a section of its own: the 24-bit chain hands the sum on, and links
+         * neither this pass nor the C entries) */
+        ".section .text.sf_layer_u8sum,\"ax\",@progbits\n"
         ".Lu8_body:\n\t" SF_S(movw r26, r24) SF_S(adiw r26, 4) SF_S(ld r17, X) SF_S(clr r1) SF_S(movw r26, r22)
         SF_S(clr r20) SF_S(clr r21) SF_S(sbrs r17, 0) SF_S(rjmp 2f) SF_S(ld r20, X+) /* (r25:r24 still l) */
-        "2:\n\t" SF_S(lsr r17) SF_S(breq .Lu8_bodys)
+        "2:\n\t" SF_S(lsr r17) SF_S(breq 3f)
         "1:\n\t" SF_S(ld r0, X+) SF_S(add r20, r0) SF_S(adc r21, r1) SF_S(ld r0, X+) SF_S(add r20, r0)
-        SF_S(adc r21, r1) SF_S(dec r17) SF_S(brne 1b)
+        SF_S(adc r21, r1) SF_S(dec r17) SF_S(brne 1b) "3:\n\t" SF_S(rjmp .Lu8_bodys)
+        ".section .text.sf_layer_u8,\"ax\",@progbits\n"
         ".Lu8_bodys:\n\t" SF_LOAD(r8, r9, r19) SF_S(clr r25) SF_S(mov r13, r18)
         /* -128 * sum x (24 bits) */
         SF_S(clr r24) SF_S(lsr r21) SF_S(ror r20) SF_S(ror r24)
@@ -229,10 +231,9 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         SF_S(clr r20) SF_S(clr r21) SF_S(add r18, r22)
         ".Lu8_g4:\n\t" SF_S(cpi r19, 4) SF_S(brsh 2f) SF_S(rjmp .Lu8_g2) "2:\n\t" SF_XBASE
         SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12) SF_COPY3(r4, r11) SF_COPY3(r2, r10)
-        /* four inputs an iteration, entered by n_in mod 4 (0: 5, 3: 6, 2: 7, 1: 8) */
-        SF_S(sbrs r13, 1) SF_S(rjmp 4f) SF_S(sbrs r13, 0) SF_S(rjmp 7f) SF_S(rjmp 6f)
-        "4:\n\t" SF_S(sbrc r13, 0) SF_S(rjmp 8f)
-        "5:\n\t" SF_U8_G4_MAC "6:\n\t" SF_U8_G4_MAC "7:\n\t" SF_U8_G4_MAC "8:\n\t" SF_U8_G4_MAC
+        /* four inputs an iteration, entered by n_in mod 4 (0: 5, 3: .Lu8_e3, 2: .Lu8_e2, 1: 8) */
+        SF_S(sbrc r13, 1) SF_S(rjmp .Lu8_e23) SF_S(sbrc r13, 0) SF_S(rjmp 8f)
+        "5:\n\t" SF_U8_G4_MAC ".Lu8_e3:\n\t" SF_U8_G4_MAC ".Lu8_e2:\n\t" SF_U8_G4_MAC "8:\n\t" SF_U8_G4_MAC
         SF_S(cpse r26, r18) SF_S(rjmp 5b) /* (the body is beyond a branch's reach) */
         SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
                         SF_S(rcall .Lg2))
@@ -248,6 +249,7 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lrq1))
         ".Lu8_done:\n\t" SF_S(ret)
+        ".Lu8_e23:\n\t" SF_S(sbrc r13, 0) SF_S(rjmp .Lu8_e3) SF_S(rjmp .Lu8_e2)
         ".text\n");
 
 /* int16 inputs into 24-bit accumulators, for a layer the exporter found every row of to stay
