@@ -129,8 +129,8 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lrq_slow:\n\t" SF_S(subi r22, 0xE0) SF_S(ldi r23, 0x80) SF_S(mov r24, r22) SF_S(dec r24) SF_S(andi r24, 7)
         "1:\n\t" SF_S(breq 2f) SF_S(lsr r23) SF_S(dec r24) SF_S(rjmp 1b)
         "2:\n\t" SF_S(cpi r22, 24) SF_S(brlo .Lrq_core) SF_S(ldi r23, 1) SF_S(rjmp .Lrq_core)
-        /* one ReLU row (1-row groups): as the pair routine's second */
-        ".Lrq1:\n\t" SF_S(brts sf_rq24) SF_S(movw r6, r14) SF_S(mov r12, r16) SF_S(rjmp .Lg2n0)
+        /* one ReLU row (1-row groups): as the 4-row routine's last */
+        ".Lrq1:\n\t" SF_S(brts sf_rq24) SF_S(movw r2, r14) SF_S(mov r10, r16) SF_S(rjmp .Lg4n2)
         "sf_rq24:\n\t"
         SF_S(lpm r22, Z+) SF_S(add r14, r22) SF_S(lpm r22, Z+) SF_S(adc r15, r22)
         SF_S(lpm r22, Z+) SF_S(adc r16, r22) /* the bias's low 3 bytes: the sums are exact modulo 2^24 */
@@ -173,21 +173,35 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
         /* the pair routine's rare paths of its first row (within a branch's reach) */
-        ".Lg2z0:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(rjmp .Lg2n0)
-        ".Lg2s0:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg2t0)
-        ".Lg2w0:\n\t" SF_S(rcall .Lrq_slow) SF_S(rjmp .Lg2n0)
-        ".Lg2pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp sf_rq24)
-        /* Two rows at once, V = (r14, r15, r16) and (r6, r7, r12), Z at the first's record: each
-         * row's ReLU requantisation inline, no call and no move per row; 1 <= s <= 15, the common
-         * case, straight through from the row's shift code (s <= 8: the window one byte lower,
-         * (r15, r14), once v < 2^16), s = 0 or s >= 16 by .Lrq_slow and the core above; PWM (T)
-         * by sf_rq24 per row (records of bias, s, m). */
+        /* Four rows at once, V = (r14, r15, r16), then (r6, r7, r12), (r4, r5, r11), (r2, r3, r10),
+         * Z at the first's record (.Lg4; 2-row groups enter at .Lg2 with their rows in the last two):
+         * each row's ReLU requantisation inline, no call and no move per row; 1 <= s <= 15, the
+         * common case, straight through from the row's shift code (s <= 8: the window one byte
+         * lower, (b, a), once v < 2^16), s = 0 or s >= 16 by .Lrq_slow and the core above (the row
+         * moved into V); PWM (T) by sf_rq24 per row (records of bias, s, m). Each row's rare paths
+         * (z: v < 0, s: saturated, w: the slow shifts) lie within a branch's reach of it. */
+        ".Lg4z0:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(rjmp .Lg4n0)
+        ".Lg4s0:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg4t0)
+        ".Lg4w0:\n\t" SF_S(rcall .Lrq_slow) SF_S(rjmp .Lg4n0)
+        ".Lg4pwm:\n\t" SF_S(rcall sf_rq24) SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall sf_rq24) SF_S(rjmp .Lg2pwm)
+        ".Lg4:\n\t" SF_S(brts .Lg4pwm)
+        SF_RQ_FAST(r14, r15, r16, .Lg4z0, .Lg4s0, .Lg4w0, .Lg4t0)
+        ".Lg4n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg4z1, .Lg4s1, .Lg4w1, .Lg4t1)
+        ".Lg4n1:\n\t" SF_S(rjmp .Lg4r2)
+        ".Lg4z1:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(rjmp .Lg4r2)
+        ".Lg4s1:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg4t1)
+        ".Lg4w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rcall .Lrq_slow) SF_S(rjmp .Lg4r2)
+        ".Lg2pwm:\n\t" SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall sf_rq24) SF_S(movw r14, r2) SF_S(mov r16, r10)
+        SF_S(rjmp sf_rq24)
+        ".Lg4z2:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(rjmp .Lg4n2)
+        ".Lg4s2:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg4t2)
+        ".Lg4w2:\n\t" SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(rcall .Lrq_slow) SF_S(rjmp .Lg4n2)
         ".Lg2:\n\t" SF_S(brts .Lg2pwm)
-        SF_RQ_FAST(r14, r15, r16, .Lg2z0, .Lg2s0, .Lg2w0, .Lg2t0)
-        ".Lg2n0:\n\t" SF_RQ_FAST(r6, r7, r12, .Lg2z1, .Lg2s1, .Lg2w1, .Lg2t1) SF_S(ret)
-        ".Lg2z1:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(ret)
-        ".Lg2s1:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg2t1)
-        ".Lg2w1:\n\t" SF_S(movw r14, r6) SF_S(mov r16, r12) SF_S(rjmp .Lrq_slow)
+        ".Lg4r2:\n\t" SF_RQ_FAST(r4, r5, r11, .Lg4z2, .Lg4s2, .Lg4w2, .Lg4t2)
+        ".Lg4n2:\n\t" SF_RQ_FAST(r2, r3, r10, .Lg4z3, .Lg4s3, .Lg4w3, .Lg4t3) SF_S(ret)
+        ".Lg4z3:\n\t" SF_S(adiw r30, 1) SF_S(st Y+, r25) SF_S(ret)
+        ".Lg4s3:\n\t" SF_S(ldi r23, 255) SF_S(rjmp .Lg4t3)
+        ".Lg4w3:\n\t" SF_S(movw r14, r2) SF_S(mov r16, r10) SF_S(rjmp .Lrq_slow)
         ".text\n");
 
 /* its 32-bit entry, in a section of its own: linked only with the 32-bit int16 layer */
@@ -235,14 +249,13 @@ __asm__(SF_ENTRIES(sf_dense_u8_u8, sf_dense_u8_i16, .Lu8_body)
         SF_S(sbrc r13, 1) SF_S(rjmp .Lu8_e23) SF_S(sbrc r13, 0) SF_S(rjmp 8f)
         "5:\n\t" SF_U8_G4_MAC ".Lu8_e3:\n\t" SF_U8_G4_MAC ".Lu8_e2:\n\t" SF_U8_G4_MAC "8:\n\t" SF_U8_G4_MAC
         SF_S(cpse r26, r18) SF_S(rjmp 5b) /* (the body is beyond a branch's reach) */
-        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
-                        SF_S(rcall .Lg2))
+        SF_GROUP_END_U8(SF_S(rcall .Lg4))
         SF_S(subi r19, 4) SF_S(rjmp .Lu8_g4)
         ".Lu8_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Lu8_g1) SF_XBASE
-        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
+        SF_INIT3(r4, r5, r11) SF_S(movw r2, r4) SF_S(mov r10, r11)
         SF_S(sbrc r13, 0) SF_S(rjmp 3f)
-        "1:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12)
-        "3:\n\t" SF_LD8 SF_MAC8(r14, r15, r16) SF_MAC8(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
+        "1:\n\t" SF_LD8 SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10)
+        "3:\n\t" SF_LD8 SF_MAC8(r4, r5, r11) SF_MAC8(r2, r3, r10) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
         ".Lu8_g1:\n\t" SF_S(tst r19) SF_S(breq .Lu8_done) SF_XBASE SF_INIT3(r14, r15, r16)
@@ -281,12 +294,11 @@ __asm__(SF_ENTRIES(sf_dense24_i16_u8, sf_dense24_i16_i16, .Li16s_body)
         "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         "3:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10)
         SF_S(cpse r26, r18) SF_S(rjmp 1b) /* (the body is beyond a branch's reach) */
-        SF_GROUP_END_U8(SF_S(rcall .Lg2) SF_S(movw r14, r4) SF_S(mov r16, r11) SF_S(movw r6, r2) SF_S(mov r12, r10)
-                        SF_S(rcall .Lg2))
+        SF_GROUP_END_U8(SF_S(rcall .Lg4))
         SF_S(subi r19, 4) SF_S(rjmp .Li16s_g4)
         ".Li16s_g2:\n\t" SF_S(cpi r19, 2) SF_S(brlo .Li16s_g1) SF_XBASE
-        SF_INIT3(r14, r15, r16) SF_COPY3(r6, r12)
-        "1:\n\t" SF_LD16S SF_MAC16S(r14, r15, r16) SF_MAC16S(r6, r7, r12) SF_S(cp r26, r18) SF_S(brne 1b)
+        SF_INIT3(r4, r5, r11) SF_S(movw r2, r4) SF_S(mov r10, r11)
+        "1:\n\t" SF_LD16S SF_MAC16S(r4, r5, r11) SF_MAC16S(r2, r3, r10) SF_S(cp r26, r18) SF_S(brne 1b)
         SF_GROUP_END_U8(SF_S(rcall .Lg2))
         SF_S(subi r19, 2)
         ".Li16s_g1:\n\t" SF_S(tst r19) SF_S(breq .Li16s_done) SF_XBASE SF_INIT3(r14, r15, r16)
