@@ -5,7 +5,7 @@
  * (the exporter interleaves them), so one LPM Z+ stream walks the whole layer. On the AVR each
  * layer is one assembly body: the input sum, the dot products in registers (LPM Z+, MUL, 24-bit
  * add for uint8 inputs; two MULs for int16 inputs, into 24 or 32 bits), and the requantisation
- * straight from the accumulators, two rows at a time inline; sf_mlp_forward3 chains three
+ * straight from the accumulators, four rows at a time inline; sf_mlp_forward3 chains three
  * bodies in one call, each uint8 layer's input sum taken from the previous layer's stores. The
  * portable C below computes the same integers and is what the host builds run. */
 #include "sf_mlp.h"
@@ -47,11 +47,12 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * each pair of C entries sets T for an int16 (PWM) output and calls the layer's body, which loads
  * the layer (weights, records, sizes): the sum of the inputs (the offset-binary correction
  * -128 * sum x), then per group of rows the dot products in registers, started from that
- * correction (SRAM, lds), then the requantisation from the accumulators (the pair routine .Lg2,
- * or per row sf_rq24 on the accumulator moved into V): bias from the row record, shift,
- * saturation, store through Y. Z walks the weights; during a group's requantisation X keeps the
+ * correction (SRAM, lds), then the requantisation from the accumulators (the 4-row routine .Lg4,
+ * or per row sf_rq24 on the accumulator moved into V): bias from the row record, shift (24-bit
+ * ReLU layers: one shift code), saturation, store through Y. Z walks the weights; during a group's requantisation X keeps the
  * weight pointer and Z walks the records. The rows of a group are assigned to accumulators so
- * that the group's first row is already in V. r25 is zero. */
+ * that the group's first row is already in V (a 2-row group's: the 4-row routine's last two).
+ * r25 is zero. */
 #define SF_S(...) #__VA_ARGS__ "\n\t"
 #define SF_PUSH_ALL                                                                                              \
     SF_S(push r2) SF_S(push r3) SF_S(push r4) SF_S(push r5) SF_S(push r6) SF_S(push r7) SF_S(push r8)            \
@@ -90,7 +91,7 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
 #define SF_COPY3(a, c) SF_S(movw a, r14) SF_S(mov c, r16)
 #define SF_COPY4(a, c) SF_S(movw a, r14) SF_S(movw c, r16)
 
-/* The requantisation of one row (sf_rq24: PWM outputs; the core .Lrq_core: the pair routine's
+/* The requantisation of one row (sf_rq24: PWM outputs; the core .Lrq_core: the 4-row routine's
  * rare paths and sf_rq32), shared by both layers: V = r14, r15, r16 (24-bit) or r14..r17
  * (32-bit: sf_rq32 first adds the bias and reduces V to 24 bits exactly), Z at the row's
  * record (the bias's 3 or 4 bytes, s, m), T = int16 (PWM) output. floor(v / 2^s) as a byte selection by s
@@ -98,7 +99,7 @@ int16_t sf_requant(int32_t acc, uint8_t shift, int16_t lo, int16_t hi)
  * high byte (PWM: s = 8 is the byte selection alone, as its results need 17 bits); ReLU output:
  * 0 if v < 0, 255 if it does not fit a byte, added to the output sum r21:r20; PWM: clamped to
  * [-255, 255]. Clobbers r0, r1, r22, r23, r24; r25 stays zero. */
-/* one row's ReLU requantisation inline (the pair routine below): the bias, then (v < 0: 0, to z,
+/* one row's ReLU requantisation inline (the 4-row routine below): the bias, then (v < 0: 0, to z,
  * which skips the rest) the row's shift code k (export/cgen.py:shift_code): k <= 0x80, 1 <= s <= 8,
  * m = k: hi((b:a) * m) once c = 0; 0x81 <= k <= 0xC0, 9 <= s <= 15, m = 2k mod 256: the same on
  * (c:b); 255 if it does not fit a byte (to sat); other shifts (k >= 0xE0: s = k - 0xE0) to w
@@ -172,7 +173,6 @@ __asm__(".section .bss.sf_mlp_off,\"aw\",@nobits\n\t"
         ".Lp_sat:\n\t" SF_S(sbrc r22, 7) SF_S(rjmp 3f) SF_S(ldi r24, 255) SF_S(clr r22) SF_S(rjmp .Lp_store)
         "3:\n\t" SF_S(ldi r24, 1) SF_S(ldi r22, 0xFF)
         ".Lp_store:\n\t" SF_S(st Y+, r24) SF_S(st Y+, r22) SF_S(ret)
-        /* the pair routine's rare paths of its first row (within a branch's reach) */
         /* Four rows at once, V = (r14, r15, r16), then (r6, r7, r12), (r4, r5, r11), (r2, r3, r10),
          * Z at the first's record (.Lg4; 2-row groups enter at .Lg2 with their rows in the last two):
          * each row's ReLU requantisation inline, no call and no move per row; 1 <= s <= 15, the
@@ -219,8 +219,9 @@ __asm__(".section .text.sf_mlp_rq32,\"ax\",@progbits\n"
         ".text\n");
 
 /* uint8 inputs: accumulators V = (r14, r15, r16) row 0 of a group, (r6, r7, r12) row 1,
- * (r4, r5, r11) row 2, (r2, r3, r10) row 3; r8:r9 the record pointer, r13 n_in (its bit 0
- * picks the entry into the two-input loop), r18 the low byte of X one past the last input
+ * (r4, r5, r11) row 2, (r2, r3, r10) row 3 (a 2-row group: rows 2 and 3); r8:r9 the record
+ * pointer, r13 n_in (its low bits pick the entry into the 4-row group's four-input loop, bit 0
+ * the 2-row group's two-input one), r18 the low byte of X one past the last input
  * (needs 1 <= n_in < 128), r19 the rows left, r21:r20 the sum of the outputs so far, the
  * input base in SRAM (sf_mlp_x). */
 /* one input into the four accumulators of a 4-row group */
