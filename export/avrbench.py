@@ -43,10 +43,10 @@ def macs(q: QuantModel) -> int:
     return int(sum(l.w.size for l in q.layers))
 
 
-def _inputs_header(x: np.ndarray) -> str:
+def _inputs_header(x: np.ndarray, n_out: int) -> str:
     n, n_in = x.shape
     body = ",\n".join("    " + ", ".join(str(int(v)) for v in row) for row in x)
-    return (f"#define SF_BENCH_N {n}\n#define SF_BENCH_N_IN {n_in}\n#define SF_BENCH_N_OUT 2\n"
+    return (f"#define SF_BENCH_N {n}\n#define SF_BENCH_N_IN {n_in}\n#define SF_BENCH_N_OUT {n_out}\n"
             f"static const int16_t sf_bench_in[{n * n_in}] SF_PROGMEM = {{\n{body}\n}};\n")
 
 
@@ -61,7 +61,7 @@ def build_bench(q: QuantModel, x: np.ndarray, out: Path, header: str | None = No
         raise ValueError("bench inputs must fit int16")
     out.mkdir(parents=True, exist_ok=True)
     (out / "sf_policy_data.h").write_text(header or render_header(q, "sonarfollow avrbench", q.source_digest, "<bench>"))
-    (out / "sf_bench_inputs.h").write_text('#include "sf_pgm.h"\n' + _inputs_header(x))
+    (out / "sf_bench_inputs.h").write_text('#include "sf_pgm.h"\n' + _inputs_header(x, q.sizes[-1]))
     elf = out / "bench.elf"
     srcs = [BENCH / "kernel.c", SRC / "sf_mlp.c", SRC / "sf_policy.c"] + sorted(SRC.glob("sf_mlp*.S"))
     cmd = ["avr-gcc", *AVR_CFLAGS, f"-I{out}", f"-I{SRC}", *map(str, srcs), "-o", str(elf)]

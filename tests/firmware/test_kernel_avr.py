@@ -40,6 +40,29 @@ def test_avr_kernel_is_bit_exact_with_the_reference(n_in, hidden, tmp_path):
     print(f"{n_in}->{hidden}->2: {int(np.median(r.cycles))} cycles, {np.median(r.cycles) / macs:.2f} per MAC")
 
 
+@pytest.mark.parametrize("hidden", [(), (5,), (5, 6)])
+def test_avr_pwm_layers_of_every_row_group_are_bit_exact(hidden, tmp_path):
+    """An output (PWM) layer of 7 rows (a 4-, a 2- and a 1-row group; the firmware's have 2):
+    the int16 layer alone, after one uint8 layer (a C entry) and at the end of the chain."""
+    from sonarfollow.export.quantize import QLayer, QuantModel
+
+    base = random_model(8, hidden or (4,), seed=3)
+    rng = np.random.default_rng(len(hidden))
+    a = 8 if not hidden else hidden[-1]
+    w = rng.integers(-127, 128, (7, a))
+    last = QLayer(w.astype(np.int8), rng.integers(-3000, 3000, 7).astype(np.int32),
+                  np.array([5, 6, 7, 8, 9, 10, 3] if hidden else [12, 13, 14, 15, 16, 17, 18], np.uint8), -255, 255)
+    q = QuantModel((base.layers[:-1] if hidden else []) + [last], base.inputs, [], "pwm groups")
+    q.golden_in = base.inputs.random_ints(4, 1)
+    q.golden_out = forward_int(q, q.golden_in)
+    x = random_inputs(q, 200, seed=2)
+    ref = forward_int(q, x)
+    r = run_elf(build_bench(q, x, tmp_path), len(x), 7)
+    assert r.selftest == 0
+    np.testing.assert_array_equal(r.outputs, ref)
+    assert len(np.unique(ref)) > 50 and (np.abs(ref) < 255).mean() > 0.3  # mostly inside the range
+
+
 def test_corrupted_model_bytes_fail_the_self_test_on_the_chip(tmp_path):
     """A sample of single-byte corruptions written into the ELF (flash arrays and the layer
     table's initial values): each makes sf_policy_selftest() return SF_ERR_CRC (-3)."""

@@ -47,6 +47,7 @@ int8_t sf_policy_run(const int16_t *in, uint8_t n_in, int16_t *out, uint8_t n_ou
 }
 
 /* CRC-32 (IEEE 802.3, reflected, zlib's), bitwise: no table in flash, ~0.1 ms per byte. */
+/* (noinline: one copy; gcc would put one in each of its two callers) */
 static __attribute__((noinline)) uint32_t crc32_byte(uint32_t c, uint8_t b)
 {
     c ^= b;
@@ -83,7 +84,7 @@ uint32_t sf_policy_crc32(void)
         c = crc32_flash(c, (const uint8_t *)SF_READ_PTR(&sf_regions[i].p), SF_READ_U16(&sf_regions[i].n));
     }
     for (uint8_t i = 0; i < SF_POLICY_N_LAYERS; i++) {
-        const uint8_t *d = &sf_layers[i].n_in; /* n_in, n_out, lo, hi: six bytes in a row (below) */
+        const uint8_t *d = &sf_layers[i].n_in; /* n_in, n_out, lo, hi: six bytes in a row (asserted above) */
         for (uint8_t k = 0; k < SF_LAYER_DIM_BYTES; k++) {
             c = crc32_byte(c, d[k]);
         }
@@ -97,7 +98,7 @@ int8_t sf_policy_selftest(void)
     if (sf_policy_crc32() != SF_POLICY_CRC32 || !SF_POLICY_LAYERS_POINT_RIGHT()) {
         return SF_ERR_CRC;
     }
-    static int16_t in[SF_POLICY_N_IN]; /* static: no stack frame to set up (-26 B of flash) */
+    static int16_t in[SF_POLICY_N_IN]; /* static: no stack frame to set up (-36 B of flash) */
     static int16_t out[SF_POLICY_N_OUT];
     for (uint8_t g = 0; g < SF_POLICY_N_GOLDEN; g++) {
         for (uint8_t i = 0; i < SF_POLICY_N_IN; i++) {
