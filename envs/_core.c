@@ -61,6 +61,8 @@ typedef struct {
     set_double_fn set_torque;
 } Core;
 
+static PyTypeObject CoreType;
+
 /* Python's min(hi, x) then max(lo, x): min returns its first argument unless the second is
  * smaller, max unless the second is larger. */
 static inline double py_clip(double x, double lim) {
@@ -372,6 +374,39 @@ static PyObject *Core_step_body(Core *self, PyObject *Py_UNUSED(ignored)) {
     return PyFloat_FromDouble(e);
 }
 
+/* For _period.c: the world's substep loop holds and steps the core without a Python frame. */
+int sf_core_check_bound(PyObject *o) {
+    if (!PyObject_TypeCheck(o, &CoreType)) {
+        PyErr_Format(PyExc_TypeError, "run: core must be a sonarfollow.envs._core.Core, got %.80s", Py_TYPE(o)->tp_name);
+        return -1;
+    }
+    if (((Core *)o)->cp_body == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "run: the Core is not bound to a body (Core.bind)");
+        return -1;
+    }
+    return 0;
+}
+
+void sf_core_hold(PyObject *o, double duty_l, double duty_r, double h) {
+    Core *self = (Core *)o;
+    hold(&self->p, duty_l, duty_r, h, &self->k);
+    self->held = 1;
+    self->end_valid = 0;
+}
+
+double sf_core_step_body(PyObject *o) { /* Core_step_body on a bound core that holds a pair */
+    Core *self = (Core *)o;
+    void *b = self->cp_body;
+    Vect v = self->get_velocity(b);
+    double ang = self->get_angle(b), w = self->get_angular_velocity(b);
+    double fx, fy, tq;
+    double e = step_world(self, v.x, v.y, ang, w, &fx, &fy, &tq);
+    Vect f = {fx, fy};
+    self->set_force(b, f);
+    self->set_torque(b, tq);
+    return e;
+}
+
 static PyObject *Core_get_state(Core *self, PyObject *Py_UNUSED(ignored)) {
     return Py_BuildValue("dd(dddddd)", self->wl, self->wr, self->imp[0], self->imp[1], self->imp[2], self->imp[3],
                          self->imp[4], self->imp[5]);
@@ -429,7 +464,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         Py_DECREF(m);
         return NULL;
     }
-    if (sf_sonar_add(m) < 0) {
+    if (sf_sonar_add(m) < 0 || sf_leader_add(m) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -360,6 +360,11 @@ class SkidSteer:
         self.core.hold(duty_l, duty_r, h)
         self._held_key = (duty_l, duty_r, h)
 
+    def held_as(self, duty_l: float, duty_r: float, h: float) -> None:
+        """Record the pair the core holds after a compiled loop held it (``_core.Leader.run``):
+        what :meth:`hold_fresh` records, without holding again."""
+        self._held_key = (duty_l, duty_r, h)
+
     def step(self, vx: float, vy: float, w: float, duty_l: float, duty_r: float, h: float):
         """Advance the wheel state; returns the end-of-step body velocity and the step's energy [J]."""
         self.hold(duty_l, duty_r, h)

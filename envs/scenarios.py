@@ -46,6 +46,11 @@ class Scenario:
     def command(self, t: float, pose: tuple[float, float, float] | None) -> tuple[float, float]:
         raise NotImplementedError
 
+    def compiled(self) -> tuple[str, tuple[float, ...]] | None:
+        """The kind and parameters of this command transcribed in C (``_core.Leader``,
+        ``envs/_period.c``), or None: the compiled loop calls :meth:`command` back."""
+        return None
+
     def u(self, lo: float, hi: float) -> float:
         return float(self.rng.uniform(lo, hi))
 
@@ -59,6 +64,9 @@ class Cruise(Scenario):
     def setup(self):
         self.v = self.u(0.2, 0.45) * self.vmax / 0.7
 
+    def compiled(self):
+        return ("cruise", (self.v,))
+
     def command(self, t, pose):
         return self.v, 0.0
 
@@ -71,6 +79,9 @@ class SCurve(Scenario):
         self.amp = self.u(0.3, 0.6) * self.sign()
         self.period = self.u(6.0, 10.0)
         self.t0 = self.u(1.0, 3.0)
+
+    def compiled(self):
+        return ("s_curve", (self.v, self.amp, self.period, self.t0))
 
     def command(self, t, pose):
         if t < self.t0:
@@ -90,6 +101,9 @@ class StopAndGo(Scenario):
             self.switch.append(t)
             going = not going
 
+    def compiled(self):
+        return ("stop_and_go", (self.v, *self.switch))
+
     def command(self, t, pose):
         k = bisect_right(self.switch, t)  # = np.searchsorted(side='right'), without the array
         return (self.v if k % 2 == 0 else 0.0), 0.0
@@ -106,6 +120,9 @@ class SharpTurn(Scenario):
         self.t_turn2 = self.t_turn + self.turn_s + self.u(4.0, 8.0)
         self.rate2 = -self.rate if self.rng.random() < 0.5 else self.rate
 
+    def compiled(self):
+        return ("sharp_turn", (self.v, self.t_turn, self.turn_s, self.t_turn2, self.rate, self.rate2))
+
     def command(self, t, pose):
         if self.t_turn <= t < self.t_turn + self.turn_s:
             return self.v, self.rate
@@ -121,6 +138,9 @@ class SpeedRamp(Scenario):
         self.lo = self.u(0.05, 0.15)
         self.hi = self.u(0.5, 1.0) * self.vmax
         self.ramp_s = self.u(10.0, 15.0)
+
+    def compiled(self):
+        return ("speed_ramp", (self.lo, self.hi, self.ramp_s))
 
     def command(self, t, pose):
         phase = (t % (2 * self.ramp_s)) / self.ramp_s
@@ -165,6 +185,9 @@ class LeavingCones(Scenario):
         self.v = self.u(0.2, 0.35)
         self.t_leave = self.u(3.0, 6.0)
         self.rate = 2.0 * self.sign()
+
+    def compiled(self):
+        return ("leaving_cones", (self.v, self.t_leave, self.rate, self.vmax))
 
     def command(self, t, pose):
         if t < self.t_leave:

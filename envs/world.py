@@ -49,6 +49,40 @@ def _chipmunk_accessors() -> tuple[int, ...] | None:
 _ACCESSORS = _chipmunk_accessors()
 
 
+def _chipmunk_loop_functions() -> tuple[int, ...] | None:
+    """Addresses of cpSpaceStep and the leader's accessors (cpBodyGetAngle, cpBodyGetPosition,
+    cpBodySetVelocity, cpBodySetAngularVelocity) for the compiled substep loop; None if this
+    pymunk does not expose them."""
+    try:
+        from pymunk._chipmunk_cffi import ffi, lib
+
+        return tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name))) for name in (
+            "cpSpaceStep", "cpBodyGetAngle", "cpBodyGetPosition", "cpBodySetVelocity", "cpBodySetAngularVelocity"))
+    except (ImportError, AttributeError, TypeError):
+        return None
+
+
+_LOOP_FUNCTIONS = _chipmunk_loop_functions()
+
+
+def _compiled_leader(core, space: pymunk.Space, lead: pymunk.Body, scenario, h: float):
+    """The compiled substep loop (``_core.Leader``: the leader's drive, the follower's step and
+    cpSpaceStep in one call) for a world whose follower core is compiled and bound; None for
+    the Python reference (or a pymunk without cffi addresses), which steps in Python."""
+    if not hasattr(core, "bind") or _ACCESSORS is None or _LOOP_FUNCTIONS is None:
+        return None
+    from pymunk._chipmunk_cffi import ffi
+
+    from sonarfollow.envs.core import compiled
+
+    spec = scenario.compiled()
+    kind, params = spec if spec is not None else ("callback", ())
+    step, *accessors = _LOOP_FUNCTIONS
+    addresses = (int(ffi.cast("uintptr_t", lead._body)), int(ffi.cast("uintptr_t", space._space)), step, *accessors)
+    return compiled.Leader(lead, space, addresses, h, LEADER_ACCEL_M_S2, kind, params, scenario.command,
+                           scenario.uses_pose)
+
+
 def _bind_body(core, body: pymunk.Body):
     """The step of the follower's physics as one call returning the step's energy [J]: the
     compiled core reading and writing the cpBody itself, or ``core.step_world`` between
@@ -235,13 +269,17 @@ class World:
         for x, y, wdt, hgt in self.scenario.furniture:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
+        self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
+
+    _UNPICKLED = ("_step_body", "_loop")  # bound to this cpBody and cpSpace: rebuilt on unpickling
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_step_body"}  # bound to this cpBody
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._step_body = _bind_body(self.robot.core, self.body)
+        self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
 
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
@@ -329,41 +367,66 @@ class World:
             delay = int(round(self.rng.uniform(lo, hi) / self.h)) if hi > 0 else 0
         delay = min(delay, half)
         self._touched = self.contacts > 0
-        energy = 0.0
         together = self.cfg.sonar.fire_together
         widths = [math.inf, math.inf]
         leader = [False, False]
         visible = False
-        h, held = self.h, False
-        hold, step_body = self.robot.hold_fresh, self._step_body
-        drive_leader, space_step = self._drive_leader, space.step
-        for k in range(self.substeps):
-            if k == 0 and together:
-                lf = self.leader_faces()
-                e = (sonar.cast(space, body, 0, lf, self.static_faces), sonar.cast(space, body, 1, lf, self.static_faces))
-                for i in (0, 1):
-                    pos = sonar.sensor_pose(body, i)[:2]
-                    widths[i], leader[i] = sonar.echo_width_us(e[i], noise[i], drop[i], p.temperature_c,
-                                                               p.sonar_noise_std_m, other=e[1 - i], own_pos=pos)
-                visible = e[0].sees_leader or e[1].sees_leader
-            elif not together and (k == 0 or k == half):
-                i = 0 if k == 0 else 1
+        # the sonar fires at substep 0 (and the right module at `half`), before that substep
+        if together:
+            lf = self.leader_faces()
+            e = (sonar.cast(space, body, 0, lf, self.static_faces), sonar.cast(space, body, 1, lf, self.static_faces))
+            for i in (0, 1):
+                pos = sonar.sensor_pose(body, i)[:2]
+                widths[i], leader[i] = sonar.echo_width_us(e[i], noise[i], drop[i], p.temperature_c,
+                                                           p.sonar_noise_std_m, other=e[1 - i], own_pos=pos)
+            visible = e[0].sees_leader or e[1].sees_leader
+            energy = self._substeps(0, self.substeps, delay, duty_l, duty_r, 0.0)
+        else:
+            energy = 0.0
+            for i, (k0, k1) in enumerate(((0, half), (half, self.substeps))):
                 e = sonar.cast(space, body, i, self.leader_faces(), self.static_faces)
                 widths[i], leader[i] = sonar.echo_width_us(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
                 visible = visible or e.sees_leader
-            if k == delay or not held:
+                energy = self._substeps(k0, k1, delay, duty_l, duty_r, energy)
+        ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
+        echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
+        return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)
+
+    def _substeps(self, k0: int, k1: int, delay: int, duty_l: float, duty_r: float, energy: float) -> float:
+        """Substeps k0..k1-1 of :meth:`step_period` (the duties become the motors' at substep
+        ``delay``), adding each step's energy to ``energy`` in turn: in one compiled call
+        (``_core.Leader.run``) or in the Python reference below (the same IEEE operations)."""
+        h = self.h
+        if self._loop is not None and not self._space_busy():
+            va = self._leader_vel_angle
+            energy, dl, dr, self.t, self.leader_speed, va, self._leader_w = self._loop.run(
+                self.robot.core, k0, k1, delay, duty_l, duty_r, self.duty[0], self.duty[1], self.t,
+                self.leader_speed, math.nan if va is None else va, self._leader_w, energy)
+            self._leader_vel_angle = None if math.isnan(va) else va
+            self.duty = (dl, dr)
+            if k0 < k1:
+                self.robot.held_as(dl, dr, h)  # what hold_fresh records: the pair the core holds now
+            return energy
+        hold, step_body = self.robot.hold_fresh, self._step_body
+        drive_leader, space_step = self._drive_leader, self.space.step
+        for k in range(k0, k1):
+            if k == delay or k == 0:  # k == 0: the period's first substep holds the current pair
                 if k == delay:
                     self.duty = (duty_l, duty_r)
                 hold(self.duty[0], self.duty[1], h)
-                held = True
             # the follower's physics step (step_physics's, with the sonar between: the env's hot path)
             energy += step_body()
             drive_leader()
             space_step(h)
             self.t += h
-        ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
-        echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
-        return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)
+        return energy
+
+    def _space_busy(self) -> bool:
+        """pymunk has work queued that only its Python ``Space.step`` does (bodies to check,
+        adds, removals or post-step callbacks): the compiled loop, which calls cpSpaceStep
+        alone, steps this one through the Python reference."""
+        sp = self.space
+        return bool(sp._bodies_to_check or sp._add_later or sp._remove_later or sp._post_step_callbacks)
 
     def place_leader(self, x: float, y: float, theta: float = 0.0) -> None:
         """Move the leader (tests and tools); the spatial index follows at once."""
