@@ -3,10 +3,31 @@
 #define SF_CORE_H
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <stdint.h>
 
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+/* a face (x0, y0, ex, ey, length, nx, ny) and its owner (sonar.faces_of_box's tuples) */
+typedef struct { double f[7]; long owner; } SfFace;
+/* sonar.Echo: range (inf for none), point (has_point), sees_leader, from_leader, weakness */
+typedef struct { double range, px, py; int has_point, sees, from_leader; double weak; } SfEcho;
+/* the shadow test: the Python callable fn(space, sx, sy, px, py, rho), or (query not NULL)
+ * cpSpaceSegmentQueryFirst at that address on cp_space with the filter (group, categories, mask) */
+typedef struct {
+    PyObject *fn, *space;
+    void *cp_space, *query;
+    uintptr_t group;
+    unsigned int categories, mask;
+} SfShadow;
+
+/* _sonar.c: math.hypot (CPython's algorithm); SonarPair.cast_from on faces read (0, or -1
+ * with an exception set); sf_sonar_check: o is an initialised Sonar (0, else -1 and an exception) */
+double sf_hypot(double x, double y);
+int sf_sonar_cast(PyObject *sonar, double sx, double sy, double ux, double uy, const SfFace *lf, Py_ssize_t nl,
+                  const SfFace *stat, Py_ssize_t nstat, const SfShadow *sh, SfEcho *out);
+int sf_sonar_check(PyObject *o);
 
 /* _sonar.c: adds the Sonar type to the module; 0 on success, -1 with an exception set */
 int sf_sonar_add(PyObject *module);

@@ -3,14 +3,17 @@
  * operation so that every echo is the same IEEE double, bit for bit (see _core.c for the rules:
  * same order, no contraction, libm's cos/sin/atan2 as Python's math calls them).
  *
- * What is not transcribed but called: math.hypot (CPython computes it itself, not with libm's
- * hypot, so the Python function is called), and the shadow test (a pymunk segment query, the
- * Python callable passed in). The candidate heap is heapq's algorithm (siftdown/siftup as in
+ * math.hypot is CPython's own algorithm (vector_norm in Modules/mathmodule.c: scaled, squared
+ * and summed without loss, one differential correction), transcribed below (py_hypot). The
+ * shadow test is a pymunk segment query: the Python callable passed to Sonar.cast, or (the
+ * compiled period, _period.c) cpSpaceSegmentQueryFirst called through its address. The candidate heap is heapq's algorithm (siftdown/siftup as in
  * CPython's _heapq) on the same tuples' order, so ties pop in the same order too.
  */
 #include "_core.h"
 
+#include <float.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -26,8 +29,9 @@ typedef struct {
     int iterations;
     int nb;
     double br[MAX_BEAM_POINTS], bth[MAX_BEAM_POINTS], bslope[MAX_BEAM_POINTS];
-    PyObject *hypot; /* math.hypot */
     /* scratch, grown as needed */
+    SfFace *faces;
+    Py_ssize_t cap_f;
     Cand *cands;
     Py_ssize_t cap_c;
     Pending *pend;
@@ -53,19 +57,49 @@ static double py_atan2(double y, double x) {
     return atan2(y, x);
 }
 
-/* math.hypot(x, y), called: 0 on success */
-static int py_hypot(Sonar *S, double x, double y, double *out) {
-    PyObject *args[2];
-    args[0] = PyFloat_FromDouble(x);
-    args[1] = PyFloat_FromDouble(y);
-    PyObject *r = NULL;
-    if (args[0] != NULL && args[1] != NULL) r = PyObject_Vectorcall(S->hypot, args, 2, NULL);
-    Py_XDECREF(args[0]);
-    Py_XDECREF(args[1]);
-    if (r == NULL) return -1;
-    *out = PyFloat_AsDouble(r);
-    Py_DECREF(r);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+/* CPython's vector_norm for two values (math.hypot): its special cases, the scaling to [0.5, 1),
+ * the error-free squares (fma) and sums, the differential correction */
+static double hypot_norm2(double x0, double x1, double max) {
+    int max_e;
+    frexp(max, &max_e);
+    if (max_e < -1023) return DBL_MIN * hypot_norm2(x0 / DBL_MIN, x1 / DBL_MIN, max / DBL_MIN);
+    double scale = ldexp(1.0, -max_e), csum = 1.0, frac1 = 0.0, frac2 = 0.0, v[2] = {x0, x1}, x, h, hi, lo, sum;
+    for (int i = 0; i < 2; i++) {
+        x = v[i] * scale;
+        hi = x * x; /* dl_mul */
+        lo = fma(x, x, -hi);
+        sum = csum + hi; /* dl_fast_sum */
+        frac2 += hi - (sum - csum);
+        csum = sum;
+        frac1 += lo;
+    }
+    h = sqrt(csum - 1.0 + (frac1 + frac2));
+    hi = -h * h;
+    lo = fma(-h, h, -hi);
+    sum = csum + hi;
+    frac2 += hi - (sum - csum);
+    csum = sum;
+    frac1 += lo;
+    x = csum - 1.0 + (frac1 + frac2);
+    h += x / (2.0 * h);
+    return h / scale;
+}
+
+double sf_hypot(double x, double y) {
+    double a = fabs(x), b = fabs(y), max = 0.0;
+    int found_nan = isnan(a) || isnan(b);
+    if (a > max) max = a;
+    if (b > max) max = b;
+    if (isinf(max)) return max;
+    if (found_nan) return NAN;
+    if (max == 0.0) return max;
+    return hypot_norm2(a, b, max);
+}
+
+/* kept as a call that cannot fail (the callers' error paths stay as they were) */
+static inline int py_hypot(Sonar *S, double x, double y, double *out) {
+    *out = sf_hypot(x, y);
+    return 0;
 }
 
 /* Beam.__call__ */
@@ -241,9 +275,24 @@ static int read_face(PyObject *face, double *f, long *owner) {
     return 0;
 }
 
-/* SonarPair._shadowed through the Python callable: 1 shadowed, 0 not, -1 error */
-static int shadowed(PyObject *fn, PyObject *space, double sx, double sy, double px, double py, double rho) {
-    PyObject *r = PyObject_CallFunction(fn, "Oddddd", space, sx, sy, px, py, rho);
+typedef struct { double x, y; } SVect; /* cpVect */
+typedef struct { uintptr_t group; unsigned int categories, mask; } SFilter; /* cpShapeFilter */
+typedef struct { void *shape; SVect point, normal; double alpha; } SQueryInfo; /* cpSegmentQueryInfo */
+typedef void *(*query_fn)(void *, SVect, SVect, double, SFilter, SQueryInfo *);
+
+/* SonarPair._shadowed: through the Python callable, or transcribed with cpSpaceSegmentQueryFirst
+ * called through its address (pymunk's segment_query_first is not None exactly when the shape
+ * it finds is not NULL): 1 shadowed, 0 not, -1 error */
+static int shadowed(const SfShadow *sh, double sx, double sy, double px, double py, double rho) {
+    if (sh->query != NULL) {
+        if (rho <= 0.03) return 0;
+        double f = (rho - 0.02) / rho;
+        SVect a = {sx, sy}, b = {sx + (px - sx) * f, sy + (py - sy) * f};
+        SFilter filter = {sh->group, sh->categories, sh->mask};
+        SQueryInfo info;
+        return ((query_fn)sh->query)(sh->cp_space, a, b, 0.0, filter, &info) != NULL;
+    }
+    PyObject *r = PyObject_CallFunction(sh->fn, "Oddddd", sh->space, sx, sy, px, py, rho);
     if (r == NULL) return -1;
     int v = PyObject_IsTrue(r);
     Py_DECREF(r);
@@ -252,19 +301,12 @@ static int shadowed(PyObject *fn, PyObject *space, double sx, double sy, double 
 
 #define LEADER 0L
 
-/* SonarPair.cast_from */
-static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 8) {
-        PyErr_Format(PyExc_TypeError,
-                     "cast(sx, sy, ux, uy, leader_faces, static_faces, shadowed, space) takes 8 arguments, got %zd",
-                     nargs);
-        return NULL;
-    }
-    double sx = PyFloat_AsDouble(args[0]), sy = PyFloat_AsDouble(args[1]), ux = PyFloat_AsDouble(args[2]),
-           uy = PyFloat_AsDouble(args[3]);
-    if (PyErr_Occurred()) return NULL;
-    PyObject *groups[2] = {args[4], args[5]};
-    PyObject *shadow_fn = args[6], *space = args[7];
+/* SonarPair.cast_from on faces already read: 0 and *out, or -1 with an exception set */
+int sf_sonar_cast(PyObject *sonar, double sx, double sy, double ux, double uy, const SfFace *lf, Py_ssize_t nl,
+                  const SfFace *stat, Py_ssize_t nstat, const SfShadow *sh, SfEcho *out) {
+    Sonar *S = (Sonar *)sonar;
+    const SfFace *groups[2] = {lf, stat};
+    Py_ssize_t counts[2] = {nl, nstat};
     double max_r = S->max_r, corner_r = S->corner_r, tan_m = S->tan_m;
     Py_ssize_t nc = 0, np_ = 0, ns = 0;
     double tmax = S->beam_max;
@@ -274,15 +316,11 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
     int wide = tmax < Py_MATH_PI / 2;
     Py_ssize_t n_static = 0;
     for (int g = 0; g < 2; g++) {
-        PyObject *seq = PySequence_Fast(groups[g], "Sonar.cast: faces must be a sequence of face tuples");
-        if (seq == NULL) return NULL;
-        Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+        Py_ssize_t n = counts[g];
         if (g == 1) n_static = n;
-        PyObject **items = PySequence_Fast_ITEMS(seq);
         for (Py_ssize_t i = 0; i < n; i++) {
-            double f[7];
-            long owner;
-            if (read_face(items[i], f, &owner)) goto fail_seq;
+            const double *f = groups[g][i].f;
+            long owner = groups[g][i].owner;
             double x0 = f[0], y0 = f[1], ex = f[2], ey = f[3], length = f[4], nx = f[5], ny = f[6];
             double dp = nx * (sx - x0) + ny * (sy - y0);
             if (dp <= 0.0) continue;
@@ -295,11 +333,11 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
                     continue;
             }
             if (g == 1) { /* examined lazily, nearest plane first */
-                if (grow((void **)&S->pend, &S->cap_p, np_ + 1, sizeof(Pending))) goto fail_seq;
+                if (grow((void **)&S->pend, &S->cap_p, np_ + 1, sizeof(Pending))) return -1;
                 Pending *pe = &S->pend[np_];
                 pe->dp = dp;
                 pe->order = np_;
-                memcpy(pe->f, f, sizeof f);
+                memcpy(pe->f, f, sizeof pe->f);
                 pe->owner = owner;
                 np_ += 1;
                 continue;
@@ -307,11 +345,11 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
             double vr, vt, vw, er = 0.0, et = 0.0, ew = 0.0;
             int echo = 0;
             int k = face_return(S, sx, sy, ux, uy, f, 0, &vr, &vt, &vw);
-            if (k < 0) goto fail_seq;
+            if (k < 0) return -1;
             if (k == 0 || vr > max_r) {
                 echo = 0;
             } else {
-                if (grow((void **)&S->seen, &S->cap_s, ns + 1, sizeof(Seen))) goto fail_seq;
+                if (grow((void **)&S->seen, &S->cap_s, ns + 1, sizeof(Seen))) return -1;
                 S->seen[ns].rho = vr;
                 S->seen[ns].px = x0 + ex * vt;
                 S->seen[ns].py = y0 + ey * vt;
@@ -322,37 +360,32 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
                     er = vr; et = vt; ew = vw;
                 } else {
                     echo = face_return(S, sx, sy, ux, uy, f, 1, &er, &et, &ew);
-                    if (echo < 0) goto fail_seq;
+                    if (echo < 0) return -1;
                 }
             }
             if (echo && er <= max_r) {
-                if (push_cand(S, &nc, er, x0 + ex * et, y0 + ey * et, owner, ew, 0)) goto fail_seq;
+                if (push_cand(S, &nc, er, x0 + ex * et, y0 + ey * et, owner, ew, 0)) return -1;
             }
             if (dp <= corner_r) {
                 double pts[2][2] = {{x0, y0}, {x0 + ex * length, y0 + ey * length}};
                 for (int c = 0; c < 2; c++) {
                     double cr, cw;
                     int kc = corner_return(S, sx, sy, ux, uy, pts[c][0], pts[c][1], &cr, &cw);
-                    if (kc < 0) goto fail_seq;
+                    if (kc < 0) return -1;
                     if (kc) {
-                        if (push_cand(S, &nc, cr, pts[c][0], pts[c][1], owner, cw, 0)) goto fail_seq;
+                        if (push_cand(S, &nc, cr, pts[c][0], pts[c][1], owner, cw, 0)) return -1;
                     }
                 }
             }
         }
-        Py_DECREF(seq);
-        continue;
-    fail_seq:
-        Py_DECREF(seq);
-        return NULL;
     }
     int shadowing = n_static > 0;
     int sees = 0;
     if (shadowing) {
         for (Py_ssize_t i = 0; i < ns; i++) { /* any(not shadowed(...)): in order, stops at the first */
-            int sh = shadowed(shadow_fn, space, sx, sy, S->seen[i].px, S->seen[i].py, S->seen[i].rho);
-            if (sh < 0) return NULL;
-            if (!sh) {
+            int v = shadowed(sh, sx, sy, S->seen[i].px, S->seen[i].py, S->seen[i].rho);
+            if (v < 0) return -1;
+            if (!v) {
                 sees = 1;
                 break;
             }
@@ -381,24 +414,28 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
             double x0 = f[0], y0 = f[1], ex = f[2], ey = f[3], length = f[4];
             double er, et, ew;
             int k = face_return(S, sx, sy, ux, uy, f, 1, &er, &et, &ew);
-            if (k < 0) return NULL;
+            if (k < 0) return -1;
             if (k && er <= max_r) {
-                if (push_cand(S, &nc, er, x0 + ex * et, y0 + ey * et, pe.owner, ew, 1)) return NULL;
+                if (push_cand(S, &nc, er, x0 + ex * et, y0 + ey * et, pe.owner, ew, 1)) return -1;
             }
             if (pe.dp <= corner_r) {
                 double pts[2][2] = {{x0, y0}, {x0 + ex * length, y0 + ey * length}};
                 for (int c = 0; c < 2; c++) {
                     double cr, cw;
                     int kc = corner_return(S, sx, sy, ux, uy, pts[c][0], pts[c][1], &cr, &cw);
-                    if (kc < 0) return NULL;
+                    if (kc < 0) return -1;
                     if (kc) {
-                        if (push_cand(S, &nc, cr, pts[c][0], pts[c][1], pe.owner, cw, 1)) return NULL;
+                        if (push_cand(S, &nc, cr, pts[c][0], pts[c][1], pe.owner, cw, 1)) return -1;
                     }
                 }
             }
             bound = nc ? S->cands[0].rho : Py_HUGE_VAL;
         }
-        if (nc == 0) return Py_BuildValue("dOOOd", Py_HUGE_VAL, Py_None, sees ? Py_True : Py_False, Py_False, 0.0);
+        if (nc == 0) {
+            SfEcho none = {Py_HUGE_VAL, 0.0, 0.0, 0, sees, 0, 0.0};
+            *out = none;
+            return 0;
+        }
         /* heappop */
         Cand best;
         Cand last = S->cands[nc - 1];
@@ -411,22 +448,63 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
             siftup(S->cands, nc, 0);
         }
         if (shadowing) {
-            int sh = shadowed(shadow_fn, space, sx, sy, best.px, best.py, best.rho);
-            if (sh < 0) return NULL;
-            if (sh) continue;
+            int v = shadowed(sh, sx, sy, best.px, best.py, best.rho);
+            if (v < 0) return -1;
+            if (v) continue;
         }
         int lead = best.owner == LEADER;
-        return Py_BuildValue("d(dd)OOd", best.rho, best.px, best.py, (sees || lead) ? Py_True : Py_False,
-                             lead ? Py_True : Py_False, best.weak);
+        SfEcho e = {best.rho, best.px, best.py, 1, sees || lead, lead, best.weak};
+        *out = e;
+        return 0;
     }
+}
+
+/* Sonar.cast: the face lists read into the scratch array, then sf_sonar_cast */
+static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError,
+                     "cast(sx, sy, ux, uy, leader_faces, static_faces, shadowed, space) takes 8 arguments, got %zd",
+                     nargs);
+        return NULL;
+    }
+    double sx = PyFloat_AsDouble(args[0]), sy = PyFloat_AsDouble(args[1]), ux = PyFloat_AsDouble(args[2]),
+           uy = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred()) return NULL;
+    Py_ssize_t counts[2] = {0, 0};
+    for (int g = 0; g < 2; g++) {
+        PyObject *seq = PySequence_Fast(args[4 + g], "Sonar.cast: faces must be a sequence of face tuples");
+        if (seq == NULL) return NULL;
+        Py_ssize_t n = PySequence_Fast_GET_SIZE(seq), base = counts[0];
+        PyObject **items = PySequence_Fast_ITEMS(seq);
+        if (grow((void **)&S->faces, &S->cap_f, base + n, sizeof(SfFace))) {
+            Py_DECREF(seq);
+            return NULL;
+        }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            if (read_face(items[i], S->faces[base + i].f, &S->faces[base + i].owner)) {
+                Py_DECREF(seq);
+                return NULL;
+            }
+        }
+        counts[g] = n;
+        Py_DECREF(seq);
+    }
+    SfShadow sh = {args[6], args[7], NULL, NULL, 0, 0, 0};
+    SfEcho e;
+    if (sf_sonar_cast((PyObject *)S, sx, sy, ux, uy, S->faces, counts[0], S->faces + counts[0], counts[1], &sh, &e))
+        return NULL;
+    if (!e.has_point)
+        return Py_BuildValue("dOOOd", e.range, Py_None, e.sees ? Py_True : Py_False, Py_False, 0.0);
+    return Py_BuildValue("d(dd)OOd", e.range, e.px, e.py, e.sees ? Py_True : Py_False,
+                         e.from_leader ? Py_True : Py_False, e.weak);
 }
 
 static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"max_range_m", "corner_range_m", "tan_mirror", "beam_r", "beam_th", "beam_slope",
-                             "beam_max_rad", "iterations", "tol_m", "hypot", NULL};
-    PyObject *br, *bth, *bsl, *hyp;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdidO", kwlist, &S->max_r, &S->corner_r, &S->tan_m, &br, &bth,
-                                     &bsl, &S->beam_max, &S->iterations, &S->tol_m, &hyp))
+                             "beam_max_rad", "iterations", "tol_m", NULL};
+    PyObject *br, *bth, *bsl;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdid", kwlist, &S->max_r, &S->corner_r, &S->tan_m, &br, &bth,
+                                     &bsl, &S->beam_max, &S->iterations, &S->tol_m))
         return -1;
     PyObject *seqs[3] = {br, bth, bsl};
     double *dst[3] = {S->br, S->bth, S->bslope};
@@ -459,13 +537,7 @@ static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
         PyErr_Format(PyExc_ValueError, "Sonar: iterations must be >= 1, got %d", S->iterations);
         return -1;
     }
-    if (!PyCallable_Check(hyp)) {
-        PyErr_SetString(PyExc_TypeError, "Sonar: hypot must be callable (math.hypot)");
-        return -1;
-    }
     S->nb = (int)n;
-    Py_INCREF(hyp);
-    Py_XSETREF(S->hypot, hyp);
     return 0;
 }
 
@@ -499,19 +571,8 @@ static PyObject *Sonar_corner_return(Sonar *S, PyObject *args) {
     return Py_BuildValue("dd", rho, weak);
 }
 
-static int Sonar_traverse(Sonar *S, visitproc visit, void *arg) {
-    Py_VISIT(S->hypot);
-    return 0;
-}
-
-static int Sonar_clear(Sonar *S) {
-    Py_CLEAR(S->hypot);
-    return 0;
-}
-
 static void Sonar_dealloc(Sonar *S) {
-    PyObject_GC_UnTrack(S);
-    Sonar_clear(S);
+    PyMem_Free(S->faces);
     PyMem_Free(S->cands);
     PyMem_Free(S->pend);
     PyMem_Free(S->seen);
@@ -533,14 +594,24 @@ static PyTypeObject SonarType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "sonarfollow.envs._core.Sonar",
     .tp_doc = "The sonar's beam geometry compiled (sonar.SonarPair.cast_from is the reference)",
     .tp_basicsize = sizeof(Sonar),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)Sonar_init,
     .tp_dealloc = (destructor)Sonar_dealloc,
-    .tp_traverse = (traverseproc)Sonar_traverse,
-    .tp_clear = (inquiry)Sonar_clear,
     .tp_methods = Sonar_methods,
 };
+
+int sf_sonar_check(PyObject *o) {
+    if (!PyObject_TypeCheck(o, &SonarType)) {
+        PyErr_Format(PyExc_TypeError, "a sonarfollow.envs._core.Sonar is needed, got %.80s", Py_TYPE(o)->tp_name);
+        return -1;
+    }
+    if (((Sonar *)o)->nb < 1) {
+        PyErr_SetString(PyExc_RuntimeError, "the Sonar is not initialised");
+        return -1;
+    }
+    return 0;
+}
 
 int sf_sonar_add(PyObject *m) {
     if (PyType_Ready(&SonarType) < 0) return -1;

@@ -151,7 +151,7 @@ class SonarPair:
             return None
         b = self.beam
         return core.compiled.Sonar(self.cfg.max_range_m, self.corner_range_m, self.tan_mirror, b.r, b.th, b.slope,
-                                   b.max_rad, _BEAM_ITERATIONS, _BEAM_TOL_M, math.hypot)
+                                   b.max_rad, _BEAM_ITERATIONS, _BEAM_TOL_M)
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_compiled": None}  # rebuilt from the same tables on unpickling
