@@ -49,6 +49,18 @@ typedef struct {
     double p[6];
     double *sw; /* stop_and_go's switch times */
     Py_ssize_t n_sw;
+    /* the sonar's part of the period (set_sonar): the compiled Sonar, the follower's cpBody, the
+     * modules' mounts, the leader's half-sizes, the static faces, the shadow query, the signal */
+    PyObject *sonar;
+    void *f_body;
+    double mount[2][3]; /* per module: x, y in the body frame, yaw */
+    double half_l, half_w;
+    SfFace *stat;
+    Py_ssize_t n_stat;
+    SfShadow shadow;
+    double dropout_prob, dropout_gain, noise_gain, min_range, tick_us, temperature, noise_std, max_width;
+    long max_ticks;
+    int together, substeps;
 } Leader;
 
 /* CPython's float_rem (x % y) */
@@ -148,6 +160,94 @@ static int drive(Leader *L, double t, double *speed, double *vel_angle, double *
     return 0;
 }
 
+/* substeps k0..k1-1 of World.step_period: the state in and out; 0, or -1 with an exception set */
+static int substeps(Leader *L, PyObject *core, long k0, long k1, long delay, double new_l, double new_r,
+                    double *cur_l, double *cur_r, double *t, double *speed, double *vel_angle, double *w,
+                    double *energy) {
+    double h = L->h;
+    for (long k = k0; k < k1; k++) {
+        if (k == delay || k == 0) { /* step_period's `k == delay or not held` */
+            if (k == delay) { *cur_l = new_l; *cur_r = new_r; }
+            sf_core_hold(core, *cur_l, *cur_r, h);
+        }
+        *energy += sf_core_step_body(core);
+        if (drive(L, *t, speed, vel_angle, w)) return -1;
+        L->space_step(L->cp_space, h);
+        *t += h;
+    }
+    return 0;
+}
+
+/* SonarPair.sensor_pose */
+static void sensor_pose(const Leader *L, int i, double *sx, double *sy, double *yaw) {
+    double px = L->mount[i][0], py = L->mount[i][1];
+    double ang = L->get_angle(L->f_body);
+    double ca = cos(ang), sa = sin(ang);
+    LVect b = L->get_position(L->f_body);
+    *sx = b.x + ca * px - sa * py;
+    *sy = b.y + sa * px + ca * py;
+    *yaw = ang + L->mount[i][2];
+}
+
+/* World.leader_faces: sonar.faces_of_box of the leader's pose, owner LEADER (0) */
+static void leader_faces(const Leader *L, SfFace *o) {
+    LVect c = L->get_position(L->cp_body);
+    double angle = L->get_angle(L->cp_body), cx = c.x, cy = c.y;
+    double co = cos(angle), s = sin(angle);
+    double hl = L->half_l, hw = L->half_w;
+    double lx = co * hl, ly = s * hl, wx = -s * hw, wy = co * hw;
+    double Lg = 2.0 * hl, W = 2.0 * hw;
+    double f[4][7] = {{cx + lx - wx, cy + ly - wy, -s, co, W, co, s},
+                      {cx + lx + wx, cy + ly + wy, -co, -s, Lg, -s, co},
+                      {cx - lx + wx, cy - ly + wy, s, -co, W, -co, -s},
+                      {cx - lx - wx, cy - ly - wy, co, s, Lg, s, -co}};
+    for (int k = 0; k < 4; k++) {
+        memcpy(o[k].f, f[k], sizeof f[k]);
+        o[k].owner = 0;
+    }
+}
+
+/* SonarPair.cast: the module's pose, then the cast */
+static int cast(Leader *L, int i, const SfFace *lf, SfEcho *e) {
+    double sx, sy, yaw;
+    sensor_pose(L, i, &sx, &sy, &yaw);
+    return sf_sonar_cast(L->sonar, sx, sy, cos(yaw), sin(yaw), lf, 4, L->stat, L->n_stat, &L->shadow, e);
+}
+
+/* SonarPair.echo_width_us: the width [µs] (inf for none) and whether it is the leader's echo;
+ * other (crosstalk) may be NULL, own_x/own_y the module's position then */
+static double echo_width(const Leader *L, const SfEcho *e, double noise, double dropout_u, const SfEcho *other,
+                         double own_x, double own_y, int *leader) {
+    double path = 2.0 * e->range, weak = e->weak;
+    int lead = e->from_leader;
+    *leader = 0;
+    if (other != NULL && other->has_point) {
+        double cross = other->range + sf_hypot(other->px - own_x, other->py - own_y);
+        if (cross < path) { path = cross; lead = other->from_leader; weak = other->weak; }
+    }
+    double q2 = weak * weak;
+    if (dropout_u < L->dropout_prob * (1.0 + L->dropout_gain * q2)) return Py_HUGE_VAL;
+    if (isinf(path)) return Py_HUGE_VAL;
+    double lo = 2.0 * L->min_range, p2 = path + 2.0 * noise * L->noise_std * (1.0 + L->noise_gain * q2);
+    path = lo > p2 ? lo : p2; /* max(p2, lo) */
+    double width = path / (331.3 + 0.606 * L->temperature) * 1e6; /* speed_of_sound_m_s */
+    if (width <= L->max_width) {
+        *leader = lead;
+        return width;
+    }
+    return Py_HUGE_VAL;
+}
+
+/* SonarPair.width_to_ticks */
+static long width_to_ticks(const Leader *L, double width) {
+    if (!isfinite(width)) return 0; /* NO_ECHO */
+    double q = width / L->tick_us;
+    if (!(q < 9.2e18)) return 0; /* beyond any tick count (and beyond max_ticks) */
+    long ticks = (long)q; /* int(): toward zero */
+    if (ticks > L->max_ticks || ticks <= 0) return 0;
+    return ticks;
+}
+
 /* ------------------------------------------------------------------------------------------ */
 
 static int Leader_init(Leader *L, PyObject *args, PyObject *kwds) {
@@ -236,6 +336,8 @@ static int Leader_init(Leader *L, PyObject *args, PyObject *kwds) {
 }
 
 static int Leader_traverse(Leader *L, visitproc visit, void *arg) {
+    Py_VISIT(L->sonar);
+    Py_VISIT(L->shadow.space);
     Py_VISIT(L->body);
     Py_VISIT(L->space);
     Py_VISIT(L->command);
@@ -243,6 +345,8 @@ static int Leader_traverse(Leader *L, visitproc visit, void *arg) {
 }
 
 static int Leader_clear(Leader *L) {
+    Py_CLEAR(L->sonar);
+    Py_CLEAR(L->shadow.space);
     Py_CLEAR(L->body);
     Py_CLEAR(L->space);
     Py_CLEAR(L->command);
@@ -253,6 +357,7 @@ static void Leader_dealloc(Leader *L) {
     PyObject_GC_UnTrack(L);
     Leader_clear(L);
     PyMem_Free(L->sw);
+    PyMem_Free(L->stat);
     Py_TYPE(L)->tp_free((PyObject *)L);
 }
 
@@ -276,18 +381,160 @@ static PyObject *Leader_run(Leader *L, PyObject *const *args, Py_ssize_t nargs) 
     if (PyErr_Occurred()) return NULL;
     double new_l = d[0], new_r = d[1], cur_l = d[2], cur_r = d[3], t = d[4], speed = d[5], vel_angle = d[6],
            w = d[7], energy = d[8];
-    double h = L->h;
-    for (long k = k0; k < k1; k++) {
-        if (k == delay || k == 0) { /* step_period's `k == delay or not held` */
-            if (k == delay) { cur_l = new_l; cur_r = new_r; }
-            sf_core_hold(core, cur_l, cur_r, h);
-        }
-        energy += sf_core_step_body(core);
-        if (drive(L, t, &speed, &vel_angle, &w)) return NULL;
-        L->space_step(L->cp_space, h);
-        t += h;
-    }
+    if (substeps(L, core, k0, k1, delay, new_l, new_r, &cur_l, &cur_r, &t, &speed, &vel_angle, &w, &energy))
+        return NULL;
     return Py_BuildValue("(ddddddd)", energy, cur_l, cur_r, t, speed, vel_angle, w);
+}
+
+static int read_doubles(PyObject *o, double *out, Py_ssize_t n, const char *what) {
+    PyObject *seq = PySequence_Fast(o, what);
+    if (seq == NULL) return -1;
+    if (PySequence_Fast_GET_SIZE(seq) != n) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd values, got %zd", what, n, PySequence_Fast_GET_SIZE(seq));
+        Py_DECREF(seq);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+        if (PyErr_Occurred()) { Py_DECREF(seq); return -1; }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+/* set_sonar(sonar, follower_cp_body, mounts, leader_half, static_faces, query, filter, signal,
+ * max_ticks, together, substeps): what period() needs of the sonar (World._compiled_period) */
+static PyObject *Leader_set_sonar(Leader *L, PyObject *args) {
+    PyObject *sonar, *mounts, *half, *faces, *filter, *signal;
+    unsigned long long fbody, query;
+    long max_ticks;
+    int together, n_sub;
+    if (!PyArg_ParseTuple(args, "OKOOOKOOlpi", &sonar, &fbody, &mounts, &half, &faces, &query, &filter, &signal,
+                          &max_ticks, &together, &n_sub))
+        return NULL;
+    if (sf_sonar_check(sonar)) return NULL;
+    if (!fbody || !query) {
+        PyErr_SetString(PyExc_ValueError, "set_sonar: a null cpBody or cpSpaceSegmentQueryFirst address");
+        return NULL;
+    }
+    if (n_sub < 2 || n_sub % 2) {
+        PyErr_Format(PyExc_ValueError, "set_sonar: substeps must be even and >= 2, got %d", n_sub);
+        return NULL;
+    }
+    double m[6], hh[2], fl[3], sig[7];
+    if (read_doubles(mounts, m, 6, "set_sonar: mounts (x0, y0, yaw0, x1, y1, yaw1)") ||
+        read_doubles(half, hh, 2, "set_sonar: leader_half (half length, half width)") ||
+        read_doubles(filter, fl, 3, "set_sonar: filter (group, categories, mask)") ||
+        read_doubles(signal, sig, 7, "set_sonar: signal (dropout_prob, dropout_edge_gain, noise_edge_gain, "
+                                     "min_range_m, echo_tick_us, temperature_c, noise_std_m)"))
+        return NULL;
+    PyObject *seq = PySequence_Fast(faces, "set_sonar: static_faces must be a sequence of face tuples");
+    if (seq == NULL) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    SfFace *stat = PyMem_Malloc(sizeof(SfFace) * (size_t)(n ? n : 1));
+    if (stat == NULL) { Py_DECREF(seq); return PyErr_NoMemory(); }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *face = PySequence_Fast_GET_ITEM(seq, i);
+        if (!PyTuple_Check(face) || PyTuple_GET_SIZE(face) != 8) {
+            PyErr_Format(PyExc_TypeError, "set_sonar: a face must be a tuple (x0, y0, ex, ey, length, nx, ny, "
+                                          "owner), got %R", face);
+            goto fail;
+        }
+        for (int k = 0; k < 7; k++) stat[i].f[k] = PyFloat_AsDouble(PyTuple_GET_ITEM(face, k));
+        stat[i].owner = PyLong_AsLong(PyTuple_GET_ITEM(face, 7));
+        if (PyErr_Occurred()) goto fail;
+    }
+    Py_DECREF(seq);
+    for (int i = 0; i < 2; i++)
+        for (int k = 0; k < 3; k++) L->mount[i][k] = m[3 * i + k];
+    L->half_l = hh[0];
+    L->half_w = hh[1];
+    PyMem_Free(L->stat);
+    L->stat = stat;
+    L->n_stat = n;
+    Py_INCREF(sonar);
+    Py_XSETREF(L->sonar, sonar);
+    L->f_body = (void *)(uintptr_t)fbody;
+    Py_XINCREF(L->space);
+    Py_XSETREF(L->shadow.space, L->space);
+    L->shadow.fn = NULL;
+    L->shadow.cp_space = L->cp_space;
+    L->shadow.query = (void *)(uintptr_t)query;
+    L->shadow.group = (uintptr_t)fl[0];
+    L->shadow.categories = (unsigned int)fl[1];
+    L->shadow.mask = (unsigned int)fl[2];
+    L->dropout_prob = sig[0];
+    L->dropout_gain = sig[1];
+    L->noise_gain = sig[2];
+    L->min_range = sig[3];
+    L->tick_us = sig[4];
+    L->temperature = sig[5];
+    L->noise_std = sig[6];
+    L->max_ticks = max_ticks;
+    L->max_width = (double)(max_ticks + 1) * sig[4]; /* (max_ticks + 1) * echo_tick_us */
+    L->together = together;
+    L->substeps = n_sub;
+    Py_RETURN_NONE;
+fail:
+    PyMem_Free(stat);
+    Py_DECREF(seq);
+    return NULL;
+}
+
+/* period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, cur_r, t, speed,
+ * vel_angle, w) -> (tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l, cur_r,
+ * t, speed, vel_angle, w): World.step_period after its draws, the sonar and the substeps */
+static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 14) {
+        PyErr_Format(PyExc_TypeError, "period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, "
+                                      "cur_r, t, speed, vel_angle, w) takes 14 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (L->cp_body == NULL || L->sonar == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Leader.period: set_sonar() first");
+        return NULL;
+    }
+    PyObject *core = args[0];
+    if (sf_core_check_bound(core)) return NULL;
+    long delay = PyLong_AsLong(args[5]);
+    double d[12];
+    for (int i = 0; i < 4; i++) d[i] = PyFloat_AsDouble(args[1 + i]);
+    for (int i = 4; i < 12; i++) d[i] = PyFloat_AsDouble(args[2 + i]);
+    if (PyErr_Occurred()) return NULL;
+    double noise[2] = {d[0], d[1]}, drop[2] = {d[2], d[3]};
+    double new_l = d[4], new_r = d[5], cur_l = d[6], cur_r = d[7], t = d[8], speed = d[9], va = d[10], w = d[11];
+    double widths[2] = {Py_HUGE_VAL, Py_HUGE_VAL}, energy = 0.0;
+    int leader[2] = {0, 0}, visible = 0;
+    long half = L->substeps / 2;
+    if (delay > half) delay = half;
+    SfFace lf[4];
+    SfEcho e[2];
+    if (L->together) {
+        leader_faces(L, lf);
+        if (cast(L, 0, lf, &e[0]) || cast(L, 1, lf, &e[1])) return NULL;
+        for (int i = 0; i < 2; i++) {
+            double sx, sy, yaw;
+            sensor_pose(L, i, &sx, &sy, &yaw);
+            widths[i] = echo_width(L, &e[i], noise[i], drop[i], &e[1 - i], sx, sy, &leader[i]);
+        }
+        visible = e[0].sees || e[1].sees;
+        if (substeps(L, core, 0, L->substeps, delay, new_l, new_r, &cur_l, &cur_r, &t, &speed, &va, &w, &energy))
+            return NULL;
+    } else {
+        for (int i = 0; i < 2; i++) {
+            leader_faces(L, lf);
+            if (cast(L, i, lf, &e[i])) return NULL;
+            widths[i] = echo_width(L, &e[i], noise[i], drop[i], NULL, 0.0, 0.0, &leader[i]);
+            visible = visible || e[i].sees;
+            long k0 = i == 0 ? 0 : half, k1 = i == 0 ? half : L->substeps;
+            if (substeps(L, core, k0, k1, delay, new_l, new_r, &cur_l, &cur_r, &t, &speed, &va, &w, &energy))
+                return NULL;
+        }
+    }
+    long ticks[2] = {width_to_ticks(L, widths[0]), width_to_ticks(L, widths[1])};
+    return Py_BuildValue("(llddNNNddddddd)", ticks[0], ticks[1], widths[0], widths[1],
+                         PyBool_FromLong(leader[0] && ticks[0] != 0), PyBool_FromLong(leader[1] && ticks[1] != 0),
+                         PyBool_FromLong(visible), energy, cur_l, cur_r, t, speed, va, w);
 }
 
 static PyObject *Leader_command(Leader *L, PyObject *args) {
@@ -301,6 +548,12 @@ static PyMethodDef Leader_methods[] = {
     {"run", (PyCFunction)(void (*)(void))Leader_run, METH_FASTCALL,
      "run(core, k0, k1, delay, new_l, new_r, cur_l, cur_r, t, speed, vel_angle, w, energy) -> "
      "(energy, cur_l, cur_r, t, speed, vel_angle, w): substeps k0..k1-1 of World.step_period"},
+    {"set_sonar", (PyCFunction)Leader_set_sonar, METH_VARARGS,
+     "set_sonar(sonar, follower_cp_body, mounts, leader_half, static_faces, query, filter, signal, max_ticks, "
+     "together, substeps): what period() needs of the sonar"},
+    {"period", (PyCFunction)(void (*)(void))Leader_period, METH_FASTCALL,
+     "period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, cur_r, t, speed, vel_angle, w) -> "
+     "(tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l, cur_r, t, speed, vel_angle, w)"},
     {"command", (PyCFunction)Leader_command, METH_VARARGS,
      "command(t, angle) -> (v, w): the scenario's command (a callback reads the pose from the body)"},
     {NULL}};

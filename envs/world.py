@@ -19,7 +19,8 @@ from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
 from sonarfollow.envs.robot import SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
-from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, LEADER, NO_ECHO, SonarPair, faces_of_box, faces_of_polygon
+from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, faces_of_box,
+                                    faces_of_polygon)
 
 # pymunk's Body setters through their properties: the same call without the per-instance
 # __setattr__ hook pymunk's bodies add for type checkers (a Python frame per write)
@@ -51,13 +52,14 @@ _ACCESSORS = _chipmunk_accessors()
 
 def _chipmunk_loop_functions() -> tuple[int, ...] | None:
     """Addresses of cpSpaceStep and the leader's accessors (cpBodyGetAngle, cpBodyGetPosition,
-    cpBodySetVelocity, cpBodySetAngularVelocity) for the compiled substep loop; None if this
-    pymunk does not expose them."""
+    cpBodySetVelocity, cpBodySetAngularVelocity), then cpSpaceSegmentQueryFirst (the sonar's
+    shadow test), for the compiled period; None if this pymunk does not expose them."""
     try:
         from pymunk._chipmunk_cffi import ffi, lib
 
         return tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name))) for name in (
-            "cpSpaceStep", "cpBodyGetAngle", "cpBodyGetPosition", "cpBodySetVelocity", "cpBodySetAngularVelocity"))
+            "cpSpaceStep", "cpBodyGetAngle", "cpBodyGetPosition", "cpBodySetVelocity", "cpBodySetAngularVelocity",
+            "cpSpaceSegmentQueryFirst"))
     except (ImportError, AttributeError, TypeError):
         return None
 
@@ -77,7 +79,7 @@ def _compiled_leader(core, space: pymunk.Space, lead: pymunk.Body, scenario, h: 
 
     spec = scenario.compiled()
     kind, params = spec if spec is not None else ("callback", ())
-    step, *accessors = _LOOP_FUNCTIONS
+    step, *accessors, _query = _LOOP_FUNCTIONS
     addresses = (int(ffi.cast("uintptr_t", lead._body)), int(ffi.cast("uintptr_t", space._space)), step, *accessors)
     return compiled.Leader(lead, space, addresses, h, LEADER_ACCEL_M_S2, kind, params, scenario.command,
                            scenario.uses_pose)
@@ -270,6 +272,7 @@ class World:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
         self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
+        self._set_loop_sonar()
 
     _UNPICKLED = ("_step_body", "_loop")  # bound to this cpBody and cpSpace: rebuilt on unpickling
 
@@ -280,6 +283,29 @@ class World:
         self.__dict__.update(state)
         self._step_body = _bind_body(self.robot.core, self.body)
         self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
+        self._set_loop_sonar()
+
+    def _set_loop_sonar(self) -> None:
+        """Give the compiled loop the sonar's part of the period (``Leader.set_sonar``): the
+        compiled Sonar, the mounts, the leader's size, the static faces (again after each
+        :meth:`add_room` / :meth:`add_box`), the shadow query and the signal model. Without a
+        compiled sonar the loop is dropped: the period runs in the Python reference."""
+        if getattr(self, "_loop", None) is None:
+            return
+        sonar = self.sonar
+        if sonar._compiled is None:
+            self._loop = None
+            return
+        from pymunk._chipmunk_cffi import ffi
+
+        sc, p = self.cfg.sonar, self.params
+        mounts = (*sonar.positions[0], sonar.yaws[0], *sonar.positions[1], sonar.yaws[1])
+        f = RAY_FILTER
+        self._loop.set_sonar(
+            sonar._compiled, int(ffi.cast("uintptr_t", self.body._body)), mounts, self._leader_half,
+            self.static_faces, _LOOP_FUNCTIONS[-1], (f.group, f.categories, f.mask),
+            (sc.dropout_prob, sc.dropout_edge_gain, sc.noise_edge_gain, sc.min_range_m, sc.echo_tick_us,
+             p.temperature_c, p.sonar_noise_std_m), sonar.max_ticks, sc.fire_together, self.substeps)
 
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
@@ -292,6 +318,7 @@ class World:
             seg.collision_type = OBSTACLE_TYPE
             self.space.add(seg)
         self.static_faces.extend(faces_of_polygon(corners, owner))
+        self._set_loop_sonar()
 
     def add_box(self, x: float, y: float, width: float, height: float) -> None:
         """An axis-aligned obstacle box centred at (x, y)."""
@@ -301,6 +328,7 @@ class World:
         box.collision_type = OBSTACLE_TYPE
         self.space.add(box)
         self.static_faces.extend(faces_of_polygon(corners, len(self.static_faces) + 1))
+        self._set_loop_sonar()
 
     def leader_faces(self) -> list[tuple]:
         x, y, th = self.leader_pose()
@@ -367,6 +395,16 @@ class World:
             delay = int(round(self.rng.uniform(lo, hi) / self.h)) if hi > 0 else 0
         delay = min(delay, half)
         self._touched = self.contacts > 0
+        if self._loop is not None and not self._space_busy():  # the rest in one compiled call
+            va = self._leader_vel_angle
+            (t0, t1, w0, w1, e0, e1, visible, energy, dl, dr, self.t, self.leader_speed, va,
+             self._leader_w) = self._loop.period(
+                self.robot.core, noise[0], noise[1], drop[0], drop[1], delay, duty_l, duty_r, self.duty[0],
+                self.duty[1], self.t, self.leader_speed, math.nan if va is None else va, self._leader_w)
+            self._leader_vel_angle = None if math.isnan(va) else va
+            self.duty = (dl, dr)
+            self.robot.held_as(dl, dr, self.h)  # what hold_fresh records: the pair the core holds now
+            return PeriodResult((t0, t1), self._touched or self.contacts > 0, energy, visible, (w0, w1), (e0, e1))
         together = self.cfg.sonar.fire_together
         widths = [math.inf, math.inf]
         leader = [False, False]
@@ -394,19 +432,9 @@ class World:
 
     def _substeps(self, k0: int, k1: int, delay: int, duty_l: float, duty_r: float, energy: float) -> float:
         """Substeps k0..k1-1 of :meth:`step_period` (the duties become the motors' at substep
-        ``delay``), adding each step's energy to ``energy`` in turn: in one compiled call
-        (``_core.Leader.run``) or in the Python reference below (the same IEEE operations)."""
+        ``delay``), adding each step's energy to ``energy`` in turn
+        (the Python reference of ``_core.Leader.run`` and of the substeps in ``Leader.period``)."""
         h = self.h
-        if self._loop is not None and not self._space_busy():
-            va = self._leader_vel_angle
-            energy, dl, dr, self.t, self.leader_speed, va, self._leader_w = self._loop.run(
-                self.robot.core, k0, k1, delay, duty_l, duty_r, self.duty[0], self.duty[1], self.t,
-                self.leader_speed, math.nan if va is None else va, self._leader_w, energy)
-            self._leader_vel_angle = None if math.isnan(va) else va
-            self.duty = (dl, dr)
-            if k0 < k1:
-                self.robot.held_as(dl, dr, h)  # what hold_fresh records: the pair the core holds now
-            return energy
         hold, step_body = self.robot.hold_fresh, self._step_body
         drive_leader, space_step = self._drive_leader, self.space.step
         for k in range(k0, k1):
