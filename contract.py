@@ -444,8 +444,20 @@ class InputState:
     echo (``max_ticks`` before any), and the previous command.
     """
 
+    _SOURCES = {"RANGE": 0, "PREV_DUTY": 1, "SINCE_ECHO": 2, "LAST_RANGE": 3}
+    """Where :meth:`observation` reads a feature of each kind: hist, prev, since, last."""
+
     def __init__(self, spec: ObservationSpec):
         self.spec = spec
+        # observation()'s plan: per feature (source, index, divisor) — raw(f) / raw_max, and the
+        # previous duty itself (x / 1.0 is x, bit for bit)
+        plan = []
+        for f in spec.features:
+            if f.kind not in self._SOURCES:
+                raise ValueError(f"feature {f.name}: unknown kind {f.kind}")
+            src = self._SOURCES[f.kind]
+            plan.append((src, 2 * f.lag + f.side if src == 0 else f.side, 1.0 if src == 1 else f.raw_max))
+        self._plan = tuple(plan)
         self.reset()
 
     def reset(self) -> None:
@@ -495,6 +507,12 @@ class InputState:
         return np.array([out], dtype=np.int64)
 
     def observation(self) -> np.ndarray:
+        """The float observation: each feature's :meth:`raw` value / its ``raw_max``, the
+        previous duty as it is (``observation_reference`` spelt out; a test holds them equal)."""
+        src = (self.hist, self.prev, self.since, self.last)
+        return np.array([src[k][i] / d for k, i, d in self._plan], dtype=np.float32)
+
+    def observation_reference(self) -> np.ndarray:
         vals = []
         for f in self.spec.features:
             vals.append(self.prev[f.side] if f.kind == "PREV_DUTY" else self.raw(f) / f.raw_max)

@@ -25,6 +25,7 @@ typedef struct {
 /* _sonar.c: math.hypot (CPython's algorithm); SonarPair.cast_from on faces read (0, or -1
  * with an exception set); sf_sonar_check: o is an initialised Sonar (0, else -1 and an exception) */
 double sf_hypot(double x, double y);
+double sf_atan2(double y, double x); /* math.atan2: CPython's special cases, then libm's */
 int sf_sonar_cast(PyObject *sonar, double sx, double sy, double ux, double uy, const SfFace *lf, Py_ssize_t nl,
                   const SfFace *stat, Py_ssize_t nstat, const SfShadow *sh, SfEcho *out);
 int sf_sonar_check(PyObject *o);

@@ -61,6 +61,10 @@ typedef struct {
     double dropout_prob, dropout_gain, noise_gain, min_range, tick_us, temperature, noise_std, max_width;
     long max_ticks;
     int together, substeps;
+    /* the ground truth (set_truth): the bumper's offset and the velocity accessors */
+    double nose;
+    lget_vect_fn get_velocity;
+    lget_double_fn get_angular_velocity;
 } Leader;
 
 /* CPython's float_rem (x % y) */
@@ -246,6 +250,26 @@ static long width_to_ticks(const Leader *L, double width) {
     long ticks = (long)q; /* int(): toward zero */
     if (ticks > L->max_ticks || ticks <= 0) return 0;
     return ticks;
+}
+
+/* CPython's m_remainder (math.remainder) */
+static double py_remainder(double x, double y) {
+    if (isfinite(x) && isfinite(y)) {
+        double absx, absy, c, m, r;
+        if (y == 0.0) return NAN;
+        absx = fabs(x);
+        absy = fabs(y);
+        m = fmod(absx, absy);
+        c = absy - m;
+        if (m < c) r = m;
+        else if (m > c) r = -c;
+        else r = m - 2.0 * fmod(0.5 * (absx - m), absy); /* half-way: the even multiple */
+        return copysign(1.0, x) * r;
+    }
+    if (isnan(x)) return x;
+    if (isnan(y)) return y;
+    if (isinf(x)) return NAN;
+    return x;
 }
 
 /* ------------------------------------------------------------------------------------------ */
@@ -537,6 +561,55 @@ static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t narg
                          PyBool_FromLong(visible), energy, cur_l, cur_r, t, speed, va, w);
 }
 
+/* set_truth(nose_m, cpBodyGetVelocity, cpBodyGetAngularVelocity): what truth() needs */
+static PyObject *Leader_set_truth(Leader *L, PyObject *args) {
+    double nose;
+    unsigned long long gv, gw;
+    if (!PyArg_ParseTuple(args, "dKK", &nose, &gv, &gw)) return NULL;
+    if (!gv || !gw) {
+        PyErr_SetString(PyExc_ValueError, "set_truth: a null accessor address");
+        return NULL;
+    }
+    L->nose = nose;
+    L->get_velocity = (lget_vect_fn)(uintptr_t)gv;
+    L->get_angular_velocity = (lget_double_fn)(uintptr_t)gw;
+    Py_RETURN_NONE;
+}
+
+/* truth() -> (gap, bearing, follower_pose, leader_pose, follower_velocity, leader_velocity):
+ * World.gap_and_bearing, follower_pose, leader_pose, body_velocity and leader_velocity */
+static PyObject *Leader_truth(Leader *L, PyObject *Py_UNUSED(ignored)) {
+    if (L->cp_body == NULL || L->f_body == NULL || L->get_velocity == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Leader.truth: set_sonar() and set_truth() first");
+        return NULL;
+    }
+    void *fb = L->f_body, *lb = L->cp_body;
+    LVect fp = L->get_position(fb), lp = L->get_position(lb);
+    double fth = L->get_angle(fb), lth = L->get_angle(lb);
+    /* gap_and_bearing */
+    double bx = fp.x + L->nose * cos(fth), by = fp.y + L->nose * sin(fth);
+    double dx = bx - lp.x, dy = by - lp.y;
+    double c = cos(lth), s = sin(lth);
+    double u = fabs(c * dx + s * dy) - L->half_l;
+    double v = fabs(c * dy - s * dx) - L->half_w;
+    double gap;
+    if (u > 0.0 || v > 0.0) {
+        double mu = 0.0 > u ? 0.0 : u, mv = 0.0 > v ? 0.0 : v; /* max(u, 0.0), max(v, 0.0) */
+        gap = sf_hypot(mu, mv);
+    } else {
+        gap = v > u ? v : u; /* max(u, v) */
+    }
+    double bearing = py_remainder(sf_atan2(-dy, -dx) - fth, 2 * M_PI);
+    /* body_velocity */
+    LVect fv = L->get_velocity(fb);
+    double ca = cos(fth), sa = sin(fth);
+    double bvx = ca * fv.x + sa * fv.y, bvy = -sa * fv.x + ca * fv.y, bw = L->get_angular_velocity(fb);
+    LVect lv = L->get_velocity(lb);
+    double lw = L->get_angular_velocity(lb);
+    return Py_BuildValue("(dd(ddd)(ddd)(ddd)(ddd))", gap, bearing, fp.x, fp.y, fth, lp.x, lp.y, lth, bvx, bvy, bw,
+                         lv.x, lv.y, lw);
+}
+
 static PyObject *Leader_command(Leader *L, PyObject *args) {
     double t, ang, v, w;
     if (!PyArg_ParseTuple(args, "dd", &t, &ang)) return NULL;
@@ -554,6 +627,10 @@ static PyMethodDef Leader_methods[] = {
     {"period", (PyCFunction)(void (*)(void))Leader_period, METH_FASTCALL,
      "period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, cur_r, t, speed, vel_angle, w) -> "
      "(tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l, cur_r, t, speed, vel_angle, w)"},
+    {"set_truth", (PyCFunction)Leader_set_truth, METH_VARARGS,
+     "set_truth(nose_m, cpBodyGetVelocity, cpBodyGetAngularVelocity): what truth() needs"},
+    {"truth", (PyCFunction)Leader_truth, METH_NOARGS,
+     "truth() -> (gap, bearing, follower_pose, leader_pose, follower_velocity, leader_velocity)"},
     {"command", (PyCFunction)Leader_command, METH_VARARGS,
      "command(t, angle) -> (v, w): the scenario's command (a callback reads the pose from the body)"},
     {NULL}};

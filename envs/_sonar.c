@@ -57,6 +57,8 @@ static double py_atan2(double y, double x) {
     return atan2(y, x);
 }
 
+double sf_atan2(double y, double x) { return py_atan2(y, x); }
+
 /* CPython's vector_norm for two values (math.hypot): its special cases, the scaling to [0.5, 1),
  * the error-free squares (fma) and sums, the differential correction */
 static double hypot_norm2(double x0, double x1, double max) {

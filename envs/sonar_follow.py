@@ -194,11 +194,10 @@ class SonarFollowEnv(gym.Env):
             "search": 0.0 if vis else w_search * self._search_score(body_velocity),
         }
 
-    def _truth(self) -> tuple[float, float, tuple, tuple, tuple]:
-        """Gap, bearing, both poses and the follower's body velocity, each read from the world once."""
-        w = self.world
-        fpose, lpose = w.follower_pose(), w.leader_pose()
-        return (*w.gap_and_bearing(fpose, lpose), fpose, lpose, w.body_velocity())
+    def _truth(self) -> tuple[float, float, tuple, tuple, tuple, tuple]:
+        """Gap, bearing, both poses, the follower's body velocity and the leader's velocity,
+        each read from the world once (:meth:`World.truth`)."""
+        return self.world.truth()
 
     def _search_score(self, body_velocity: tuple[float, float, float]) -> float:
         """1 driving straight ahead at the search speed; 0 standing, at twice that speed, or
@@ -209,7 +208,7 @@ class SonarFollowEnv(gym.Env):
 
     def _info(self, res, rewards, truth) -> dict[str, Any]:
         w = self.world
-        gap, bearing, fpose, lpose, fvel = truth
+        gap, bearing, fpose, lpose, fvel, lvel = truth
         return {
             "rewards": rewards,
             "gap_m": gap,
@@ -223,7 +222,7 @@ class SonarFollowEnv(gym.Env):
             "energy_j": res.energy_j,
             "follower_pose": fpose,
             "leader_pose": lpose,
-            "leader_velocity": w.leader_velocity(),
+            "leader_velocity": lvel,
             "follower_velocity": fvel,
             "scenario": w.scenario.name,
             "t_s": w.t,

@@ -306,6 +306,8 @@ class World:
             self.static_faces, _LOOP_FUNCTIONS[-1], (f.group, f.categories, f.mask),
             (sc.dropout_prob, sc.dropout_edge_gain, sc.noise_edge_gain, sc.min_range_m, sc.echo_tick_us,
              p.temperature_c, p.sonar_noise_std_m), sonar.max_ticks, sc.fire_together, self.substeps)
+        get_velocity, get_angle, get_angular_velocity = _ACCESSORS[:3]
+        self._loop.set_truth(self.nose_m, get_velocity, get_angular_velocity)
 
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
@@ -485,6 +487,15 @@ class World:
         v = abs(c * dy - s * dx) - self._leader_half[1]
         gap = math.hypot(max(u, 0.0), max(v, 0.0)) if u > 0.0 or v > 0.0 else max(u, v)
         return gap, math.remainder(math.atan2(-dy, -dx) - fth, 2 * math.pi)
+
+    def truth(self) -> tuple[float, float, tuple, tuple, tuple, tuple]:
+        """The ground truth the env reads each step, each body read once: gap, bearing, both
+        poses, the follower's body-frame velocity and the leader's world-frame velocity. One
+        compiled call (``Leader.truth``) or these methods (its Python reference)."""
+        if self._loop is not None:
+            return self._loop.truth()
+        fpose, lpose = self.follower_pose(), self.leader_pose()
+        return (*self.gap_and_bearing(fpose, lpose), fpose, lpose, self.body_velocity(), self.leader_velocity())
 
     def gap_m(self) -> float:
         return self.gap_and_bearing()[0]
