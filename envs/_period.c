@@ -649,7 +649,33 @@ static PyTypeObject LeaderType = {
     .tp_methods = Leader_methods,
 };
 
+/* the transcribed math functions, for the tests against CPython's own */
+static PyObject *mod_hypot(PyObject *m, PyObject *args) {
+    double x, y;
+    if (!PyArg_ParseTuple(args, "dd", &x, &y)) return NULL;
+    return PyFloat_FromDouble(sf_hypot(x, y));
+}
+
+static PyObject *mod_remainder(PyObject *m, PyObject *args) {
+    double x, y;
+    if (!PyArg_ParseTuple(args, "dd", &x, &y)) return NULL;
+    return PyFloat_FromDouble(py_remainder(x, y));
+}
+
+static PyObject *mod_atan2(PyObject *m, PyObject *args) {
+    double y, x;
+    if (!PyArg_ParseTuple(args, "dd", &y, &x)) return NULL;
+    return PyFloat_FromDouble(sf_atan2(y, x));
+}
+
+static PyMethodDef module_functions[] = {
+    {"hypot", mod_hypot, METH_VARARGS, "hypot(x, y): math.hypot's algorithm, as the compiled code runs it"},
+    {"remainder", mod_remainder, METH_VARARGS, "remainder(x, y): math.remainder's, as the compiled code runs it"},
+    {"atan2", mod_atan2, METH_VARARGS, "atan2(y, x): math.atan2's, as the compiled code runs it"},
+    {NULL, NULL, 0, NULL}};
+
 int sf_leader_add(PyObject *m) {
+    if (PyModule_AddFunctions(m, module_functions) < 0) return -1;
     if (PyType_Ready(&LeaderType) < 0) return -1;
     Py_INCREF(&LeaderType);
     if (PyModule_AddObject(m, "Leader", (PyObject *)&LeaderType) < 0) {
