@@ -1,10 +1,11 @@
-"""The compiled physics core (``sonarfollow.envs._core``, from ``envs/_core.c`` and
-``envs/_sonar.c``); everything else is in pyproject.toml. ``pip install -e .`` builds it in
+"""The compiled physics core (``sonarfollow.envs._core``, from ``envs/_core.c``, ``envs/_sonar.c``
+and ``envs/_period.c``); everything else is in pyproject.toml. ``pip install -e .`` builds it in
 place; so does ``python setup.py build_ext --inplace`` (``make core``)."""
 
 import importlib.util
 from pathlib import Path
 
+import numpy
 from setuptools import Extension, setup
 
 HERE = Path(__file__).parent
@@ -22,5 +23,8 @@ FLAGS = ["-O2", "-std=c11", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin
 setup(ext_modules=[Extension(
     "sonarfollow.envs._core", [f"envs/{name}" for name in _core_py.SOURCES if name.endswith(".c")],
     depends=[f"envs/{name}" for name in _core_py.SOURCES if name.endswith(".h")],
-    extra_compile_args=FLAGS, libraries=["m"],
+    # numpy's distributions (libnpyrandom, shipped for extensions): the period draws its noise from
+    # the env's own Generator with the functions Generator.standard_normal/random/uniform call
+    include_dirs=[numpy.get_include()], library_dirs=[str(Path(numpy.__file__).parent / "random" / "lib")],
+    extra_compile_args=FLAGS, libraries=["npyrandom", "m"],
     define_macros=[("SF_CORE_SOURCE_SHA256", f'"{_core_py.source_digest(HERE / "envs")}"')])])

@@ -21,6 +21,8 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "numpy/random/distributions.h"
+
 typedef struct { double x, y; } LVect; /* cpVect */
 typedef LVect (*lget_vect_fn)(void *);
 typedef double (*lget_double_fn)(void *);
@@ -272,6 +274,32 @@ static double py_remainder(double x, double y) {
     return x;
 }
 
+/* The period's draws from the env's Generator, as World.step_period makes them: noise =
+ * standard_normal(2), drop = random(2), then (latency jitter) uniform(lo, hi) — the functions
+ * numpy's Generator calls for these, on its bit generator (the capsule); the same stream. */
+static bitgen_t *bitgen_of(PyObject *capsule) {
+    bitgen_t *b = PyCapsule_GetPointer(capsule, "BitGenerator");
+    if (b == NULL && !PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "a null BitGenerator capsule");
+    return b;
+}
+
+/* CPython's round(x) for a double (round half to even), then int(): x finite */
+static long py_round_long(double x) {
+    double r = round(x);
+    if (fabs(x - trunc(x)) == 0.5) r = 2.0 * round(x / 2.0); /* half-way: the even neighbour */
+    return (long)r;
+}
+
+static void draw(bitgen_t *bg, double jitter_lo, double jitter_hi, int jitter, double h, long *delay,
+                 double noise[2], double drop[2]) {
+    noise[0] = random_standard_normal(bg);
+    noise[1] = random_standard_normal(bg);
+    drop[0] = random_standard_uniform(bg);
+    drop[1] = random_standard_uniform(bg);
+    if (jitter) /* int(round(rng.uniform(lo, hi) / h)) if hi > 0 else 0 */
+        *delay = jitter_hi > 0 ? py_round_long(random_uniform(bg, jitter_lo, jitter_hi - jitter_lo) / h) : 0;
+}
+
 /* ------------------------------------------------------------------------------------------ */
 
 static int Leader_init(Leader *L, PyObject *args, PyObject *kwds) {
@@ -505,28 +533,17 @@ fail:
     return NULL;
 }
 
-/* period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, cur_r, t, speed,
- * vel_angle, w) -> (tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l, cur_r,
- * t, speed, vel_angle, w): World.step_period after its draws, the sonar and the substeps */
-static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 14) {
-        PyErr_Format(PyExc_TypeError, "period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, "
-                                      "cur_r, t, speed, vel_angle, w) takes 14 arguments, got %zd", nargs);
-        return NULL;
-    }
-    if (L->cp_body == NULL || L->sonar == NULL) {
-        PyErr_SetString(PyExc_RuntimeError, "Leader.period: set_sonar() first");
-        return NULL;
-    }
-    PyObject *core = args[0];
-    if (sf_core_check_bound(core)) return NULL;
-    long delay = PyLong_AsLong(args[5]);
-    double d[12];
-    for (int i = 0; i < 4; i++) d[i] = PyFloat_AsDouble(args[1 + i]);
-    for (int i = 4; i < 12; i++) d[i] = PyFloat_AsDouble(args[2 + i]);
-    if (PyErr_Occurred()) return NULL;
-    double noise[2] = {d[0], d[1]}, drop[2] = {d[2], d[3]};
-    double new_l = d[4], new_r = d[5], cur_l = d[6], cur_r = d[7], t = d[8], speed = d[9], va = d[10], w = d[11];
+typedef struct {
+    long ticks[2];
+    double widths[2], energy;
+    int echo[2], visible;
+} PeriodOut;
+
+/* World.step_period after its draws: the sonar and the substeps; the state in and out */
+static int run_period(Leader *L, PyObject *core, const double noise[2], const double drop[2], long delay,
+                      double new_l, double new_r, double *p_cur_l, double *p_cur_r, double *p_t, double *p_speed,
+                      double *p_va, double *p_w, PeriodOut *out) {
+    double cur_l = *p_cur_l, cur_r = *p_cur_r, t = *p_t, speed = *p_speed, va = *p_va, w = *p_w;
     double widths[2] = {Py_HUGE_VAL, Py_HUGE_VAL}, energy = 0.0;
     int leader[2] = {0, 0}, visible = 0;
     long half = L->substeps / 2;
@@ -535,7 +552,7 @@ static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t narg
     SfEcho e[2];
     if (L->together) {
         leader_faces(L, lf);
-        if (cast(L, 0, lf, &e[0]) || cast(L, 1, lf, &e[1])) return NULL;
+        if (cast(L, 0, lf, &e[0]) || cast(L, 1, lf, &e[1])) return -1;
         for (int i = 0; i < 2; i++) {
             double sx, sy, yaw;
             sensor_pose(L, i, &sx, &sy, &yaw);
@@ -543,22 +560,61 @@ static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t narg
         }
         visible = e[0].sees || e[1].sees;
         if (substeps(L, core, 0, L->substeps, delay, new_l, new_r, &cur_l, &cur_r, &t, &speed, &va, &w, &energy))
-            return NULL;
+            return -1;
     } else {
         for (int i = 0; i < 2; i++) {
             leader_faces(L, lf);
-            if (cast(L, i, lf, &e[i])) return NULL;
+            if (cast(L, i, lf, &e[i])) return -1;
             widths[i] = echo_width(L, &e[i], noise[i], drop[i], NULL, 0.0, 0.0, &leader[i]);
             visible = visible || e[i].sees;
             long k0 = i == 0 ? 0 : half, k1 = i == 0 ? half : L->substeps;
             if (substeps(L, core, k0, k1, delay, new_l, new_r, &cur_l, &cur_r, &t, &speed, &va, &w, &energy))
-                return NULL;
+                return -1;
         }
     }
-    long ticks[2] = {width_to_ticks(L, widths[0]), width_to_ticks(L, widths[1])};
-    return Py_BuildValue("(llddNNNddddddd)", ticks[0], ticks[1], widths[0], widths[1],
-                         PyBool_FromLong(leader[0] && ticks[0] != 0), PyBool_FromLong(leader[1] && ticks[1] != 0),
-                         PyBool_FromLong(visible), energy, cur_l, cur_r, t, speed, va, w);
+    for (int i = 0; i < 2; i++) {
+        out->ticks[i] = width_to_ticks(L, widths[i]);
+        out->widths[i] = widths[i];
+        out->echo[i] = leader[i] && out->ticks[i] != 0;
+    }
+    out->visible = visible;
+    out->energy = energy;
+    *p_cur_l = cur_l; *p_cur_r = cur_r; *p_t = t; *p_speed = speed; *p_va = va; *p_w = w;
+    return 0;
+}
+
+/* period(core, bitgen, jitter_lo, jitter_hi, jitter, delay, duty_l, duty_r, cur_l, cur_r, t,
+ * speed, vel_angle, w) -> (tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l,
+ * cur_r, t, speed, vel_angle, w): World.step_period — its draws from the env's Generator (the
+ * bit generator's capsule), the sonar and the substeps */
+static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 14) {
+        PyErr_Format(PyExc_TypeError, "period(core, bitgen, jitter_lo, jitter_hi, jitter, delay, duty_l, duty_r, "
+                                      "cur_l, cur_r, t, speed, vel_angle, w) takes 14 arguments, got %zd", nargs);
+        return NULL;
+    }
+    if (L->cp_body == NULL || L->sonar == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Leader.period: set_sonar() first");
+        return NULL;
+    }
+    PyObject *core = args[0];
+    if (sf_core_check_bound(core)) return NULL;
+    bitgen_t *bg = bitgen_of(args[1]);
+    if (bg == NULL) return NULL;
+    double lo = PyFloat_AsDouble(args[2]), hi = PyFloat_AsDouble(args[3]);
+    int jitter = PyObject_IsTrue(args[4]);
+    long delay = PyLong_AsLong(args[5]);
+    double d[8];
+    for (int i = 0; i < 8; i++) d[i] = PyFloat_AsDouble(args[6 + i]);
+    if (PyErr_Occurred()) return NULL;
+    double noise[2], drop[2];
+    draw(bg, lo, hi, jitter, L->h, &delay, noise, drop);
+    PeriodOut o;
+    if (run_period(L, core, noise, drop, delay, d[0], d[1], &d[2], &d[3], &d[4], &d[5], &d[6], &d[7], &o))
+        return NULL;
+    return Py_BuildValue("(llddNNNddddddd)", o.ticks[0], o.ticks[1], o.widths[0], o.widths[1],
+                         PyBool_FromLong(o.echo[0]), PyBool_FromLong(o.echo[1]), PyBool_FromLong(o.visible),
+                         o.energy, d[2], d[3], d[4], d[5], d[6], d[7]);
 }
 
 /* set_truth(nose_m, cpBodyGetVelocity, cpBodyGetAngularVelocity): what truth() needs */
@@ -610,6 +666,21 @@ static PyObject *Leader_truth(Leader *L, PyObject *Py_UNUSED(ignored)) {
                          lv.x, lv.y, lw);
 }
 
+/* draws(capsule, jitter_lo, jitter_hi, jitter, delay) -> (noise0, noise1, drop0, drop1, delay):
+ * the period's draws made in C (World.step_period's, for the test against numpy's) */
+static PyObject *Leader_draws(Leader *L, PyObject *args) {
+    PyObject *cap;
+    double lo, hi;
+    int jitter;
+    long delay;
+    if (!PyArg_ParseTuple(args, "Oddpl", &cap, &lo, &hi, &jitter, &delay)) return NULL;
+    bitgen_t *bg = bitgen_of(cap);
+    if (bg == NULL) return NULL;
+    double noise[2], drop[2];
+    draw(bg, lo, hi, jitter, L->h, &delay, noise, drop);
+    return Py_BuildValue("(ddddl)", noise[0], noise[1], drop[0], drop[1], delay);
+}
+
 static PyObject *Leader_command(Leader *L, PyObject *args) {
     double t, ang, v, w;
     if (!PyArg_ParseTuple(args, "dd", &t, &ang)) return NULL;
@@ -625,12 +696,15 @@ static PyMethodDef Leader_methods[] = {
      "set_sonar(sonar, follower_cp_body, mounts, leader_half, static_faces, query, filter, signal, max_ticks, "
      "together, substeps): what period() needs of the sonar"},
     {"period", (PyCFunction)(void (*)(void))Leader_period, METH_FASTCALL,
-     "period(core, noise0, noise1, drop0, drop1, delay, duty_l, duty_r, cur_l, cur_r, t, speed, vel_angle, w) -> "
+     "period(core, bitgen, jitter_lo, jitter_hi, jitter, delay, duty_l, duty_r, cur_l, cur_r, t, speed, vel_angle, "
+     "w) -> "
      "(tick0, tick1, width0, width1, echo0, echo1, in_beam, energy, cur_l, cur_r, t, speed, vel_angle, w)"},
     {"set_truth", (PyCFunction)Leader_set_truth, METH_VARARGS,
      "set_truth(nose_m, cpBodyGetVelocity, cpBodyGetAngularVelocity): what truth() needs"},
     {"truth", (PyCFunction)Leader_truth, METH_NOARGS,
      "truth() -> (gap, bearing, follower_pose, leader_pose, follower_velocity, leader_velocity)"},
+    {"draws", (PyCFunction)Leader_draws, METH_VARARGS,
+     "draws(bitgen_capsule, jitter_lo, jitter_hi, jitter, delay) -> (noise0, noise1, drop0, drop1, delay)"},
     {"command", (PyCFunction)Leader_command, METH_VARARGS,
      "command(t, angle) -> (v, w): the scenario's command (a callback reads the pose from the body)"},
     {NULL}};

@@ -386,6 +386,19 @@ class World:
 
     def step_period(self, duty_l: float, duty_r: float) -> PeriodResult:
         duty_l, duty_r = float(duty_l), float(duty_r)
+        if self._loop is not None and not self._space_busy():  # the whole period in one compiled call
+            self._touched = self.contacts > 0  # the callbacks (from cpSpaceStep) set it on a new contact
+            va = self._leader_vel_angle
+            lo, hi = self._delay_range or (0.0, 0.0)
+            (t0, t1, w0, w1, e0, e1, visible, energy, dl, dr, self.t, self.leader_speed, va,
+             self._leader_w) = self._loop.period(
+                self.robot.core, self.rng.bit_generator.capsule, lo, hi, self._delay_range is not None,
+                self.delay_substeps, duty_l, duty_r, self.duty[0], self.duty[1], self.t, self.leader_speed,
+                math.nan if va is None else va, self._leader_w)
+            self._leader_vel_angle = None if math.isnan(va) else va
+            self.duty = (dl, dr)
+            self.robot.held_as(dl, dr, self.h)  # what hold_fresh records: the pair the core holds now
+            return PeriodResult((t0, t1), self._touched or self.contacts > 0, energy, visible, (w0, w1), (e0, e1))
         sonar, space, body, lshape = self.sonar, self.space, self.body, self.leader_shape
         p = self.params
         noise = self.rng.standard_normal(2).tolist()
@@ -397,16 +410,6 @@ class World:
             delay = int(round(self.rng.uniform(lo, hi) / self.h)) if hi > 0 else 0
         delay = min(delay, half)
         self._touched = self.contacts > 0
-        if self._loop is not None and not self._space_busy():  # the rest in one compiled call
-            va = self._leader_vel_angle
-            (t0, t1, w0, w1, e0, e1, visible, energy, dl, dr, self.t, self.leader_speed, va,
-             self._leader_w) = self._loop.period(
-                self.robot.core, noise[0], noise[1], drop[0], drop[1], delay, duty_l, duty_r, self.duty[0],
-                self.duty[1], self.t, self.leader_speed, math.nan if va is None else va, self._leader_w)
-            self._leader_vel_angle = None if math.isnan(va) else va
-            self.duty = (dl, dr)
-            self.robot.held_as(dl, dr, self.h)  # what hold_fresh records: the pair the core holds now
-            return PeriodResult((t0, t1), self._touched or self.contacts > 0, energy, visible, (w0, w1), (e0, e1))
         together = self.cfg.sonar.fire_together
         widths = [math.inf, math.inf]
         leader = [False, False]

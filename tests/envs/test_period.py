@@ -217,3 +217,21 @@ def test_compiled_period_errors_name_what_is_wrong(monkeypatch):
     with pytest.raises(TypeError, match="a face must be a tuple"):
         w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [(1.0, 2.0)], 1, (0, 1, 1), (0.0,) * 7, 100,
                           False, 4)
+
+
+@needs_core
+def test_draws_in_c_are_the_generators_stream(monkeypatch):
+    """The period's draws made in C on the env's bit generator (numpy's own distribution
+    functions) are standard_normal(2), random(2) and uniform(lo, hi) of the Generator, in turn."""
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
+    w = World(load_env_config(None, {}), np.random.default_rng(0), "cruise")
+    for seed in range(40):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        for k in range(60):
+            lo, hi = (0.0, 0.03) if k % 3 else (0.01, 0.0)
+            got = w._loop.draws(a.bit_generator.capsule, lo, hi, k % 2 == 0, 2)
+            want = [*b.standard_normal(2).tolist(), *b.random(2).tolist()]
+            want.append((int(round(b.uniform(lo, hi) / w.h)) if hi > 0 else 0) if k % 2 == 0 else 2)
+            assert _bits(got) == _bits(want)
+    with pytest.raises(ValueError):
+        w._loop.draws(object(), 0.0, 0.0, False, 0)
