@@ -146,7 +146,7 @@ class SonarFollowVectorEnv(VectorEnv):
                 obs, info = env.reset()
                 done[i] = False
             else:
-                obs, r, t, u, info = env.step(acts[i])
+                obs, r, t, u, info = env.step_clipped(*acts[i])
                 rewards[i], term[i], trunc[i] = r, t, u
                 if t or u:
                     if same_step:

@@ -161,8 +161,11 @@ class SonarFollowEnv(gym.Env):
         dl, dr = a.tolist()
         if not (math.isfinite(dl) and math.isfinite(dr)):
             raise ValueError(f"action must be finite, got {[dl, dr]}")
-        dl = min(1.0, max(-1.0, dl))
-        dr = min(1.0, max(-1.0, dr))
+        return self.step_clipped(min(1.0, max(-1.0, dl)), min(1.0, max(-1.0, dr)))
+
+    def step_clipped(self, dl: float, dr: float):
+        """:meth:`step` of a duty pair already checked finite and clipped to [−1, 1] (Python
+        floats): what the batched env calls with the whole batch's actions checked at once."""
         res = self.world.step_period(dl, dr)
         self.steps += 1
         self.inputs.push(res.ticks)
