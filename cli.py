@@ -10,7 +10,7 @@ import traceback
 def _bench(args) -> int:
     from sonarfollow.envs.bench import main
 
-    main(args.steps, args.repeats, args.seed)
+    main(args.steps, args.repeats, args.seed, processes=not args.one_process)
     if args.firmware or args.suite_workers:
         from sonarfollow.agents.firmware_agent import bench_main as firmware_bench
 
@@ -128,6 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=_count, default=5000)
     b.add_argument("--repeats", type=_count, default=5)
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--one-process", action="store_true",
+                   help="leave out the batched env in two worker processes (time this process only)")
     b.add_argument("--firmware", type=int, default=0, metavar="EPISODES",
                    help="also time this many 30-s episodes of the firmware in the loop (median)")
     b.add_argument("--suite-workers", type=int, nargs="*", default=[], metavar="N",
