@@ -30,15 +30,20 @@ typedef void (*lset_vect_fn)(void *, LVect);
 typedef void (*lset_double_fn)(void *, double);
 typedef void (*space_step_fn)(void *, double);
 
-enum { K_CALLBACK, K_CRUISE, K_SCURVE, K_STOPGO, K_SHARP, K_RAMP, K_LEAVING, K_COUNT };
+enum { K_CALLBACK, K_CRUISE, K_SCURVE, K_STOPGO, K_SHARP, K_RAMP, K_LEAVING, K_ABSENT, K_ROOM, K_COUNT };
 static const char *const KIND_NAMES[K_COUNT] = {"callback", "cruise", "s_curve", "stop_and_go", "sharp_turn",
-                                                "speed_ramp", "leaving_cones"};
-/* the number of parameters each kind takes (stop_and_go: v, then its switch times) */
-static const int KIND_PARAMS[K_COUNT] = {0, 1, 4, -1, 6, 3, 4};
+                                                "speed_ramp", "leaving_cones", "absent_then_appearing", "room"};
+/* the number of parameters each kind takes (stop_and_go: v, then its switch times; room: v,
+ * x0, y0, x1, y1, turn_margin, rate, then its switch times) */
+static const int KIND_PARAMS[K_COUNT] = {0, 1, 4, -1, 6, 3, 4, 3, -7};
 
 typedef struct {
     PyObject_HEAD
     PyObject *body, *space, *command; /* kept alive: the leader Body, the Space, the callback */
+    PyObject *scenario; /* absent_then_appearing, room: the Scenario whose state (turning, done;
+                         * target) the commands keep: read before each run, written when changed */
+    int turning, done, has_target;
+    double target;
     int uses_pose;
     void *cp_body, *cp_space;
     space_step_fn space_step;
@@ -48,8 +53,8 @@ typedef struct {
     lset_double_fn set_angular_velocity;
     double h, accel;
     int kind;
-    double p[6];
-    double *sw; /* stop_and_go's switch times */
+    double p[7];
+    double *sw; /* stop_and_go's and room's switch times */
     Py_ssize_t n_sw;
     /* the sonar's part of the period (set_sonar): the compiled Sonar, the follower's cpBody, the
      * modules' mounts, the leader's half-sizes, the static faces, the shadow query, the signal */
@@ -91,10 +96,131 @@ static Py_ssize_t bisect_right(const double *a, Py_ssize_t n, double x) {
     return lo;
 }
 
+/* CPython's round(x) of a double (half to even), as a double: x finite */
+static double py_round(double x) {
+    double r = round(x);
+    if (fabs(x - trunc(x)) == 0.5) r = 2.0 * round(x / 2.0);
+    return r;
+}
+
+static double py_remainder(double x, double y);
+
+static inline double min4(double a, double b, double c, double d) { /* min(a, b, c, d) */
+    double m = a;
+    if (b < m) m = b;
+    if (c < m) m = c;
+    if (d < m) m = d;
+    return m;
+}
+
+/* the distance ahead to the room's walls along (c, s) from (x, y) (RoomPatrol.command's min) */
+static double to_walls(const double *p, double x, double y, double c, double s) {
+    double x0 = p[1], y0 = p[2], x1 = p[3], y1 = p[4];
+    return min4(c > 1e-6 ? (x1 - x) / c : Py_HUGE_VAL, c < -1e-6 ? (x0 - x) / c : Py_HUGE_VAL,
+                s > 1e-6 ? (y1 - y) / s : Py_HUGE_VAL, s < -1e-6 ? (y0 - y) / s : Py_HUGE_VAL);
+}
+
+/* the scenario's state into the Python object (only what changed) */
+static int write_state(Leader *L, int turning, int done, int has_target, double target) {
+    if (L->kind == K_ABSENT) {
+        if (turning != L->turning && PyObject_SetAttrString(L->scenario, "turning", turning ? Py_True : Py_False))
+            return -1;
+        if (done != L->done && PyObject_SetAttrString(L->scenario, "done", done ? Py_True : Py_False)) return -1;
+    } else if (has_target != L->has_target || (has_target && target != L->target)) {
+        PyObject *v = has_target ? PyFloat_FromDouble(target) : Py_NewRef(Py_None);
+        if (v == NULL) return -1;
+        int r = PyObject_SetAttrString(L->scenario, "target", v);
+        Py_DECREF(v);
+        if (r) return -1;
+    }
+    L->turning = turning; L->done = done; L->has_target = has_target; L->target = target;
+    return 0;
+}
+
+/* the scenario's state from the Python object (before a run: the reference may have stepped it) */
+static int read_state(Leader *L) {
+    if (L->kind == K_ABSENT) {
+        PyObject *a = PyObject_GetAttrString(L->scenario, "turning");
+        if (a == NULL) return -1;
+        int turning = PyObject_IsTrue(a);
+        Py_DECREF(a);
+        PyObject *b = PyObject_GetAttrString(L->scenario, "done");
+        if (b == NULL) return -1;
+        int done = PyObject_IsTrue(b);
+        Py_DECREF(b);
+        if (turning < 0 || done < 0) return -1;
+        L->turning = turning; L->done = done;
+    } else if (L->kind == K_ROOM) {
+        PyObject *a = PyObject_GetAttrString(L->scenario, "target");
+        if (a == NULL) return -1;
+        L->has_target = a != Py_None;
+        L->target = L->has_target ? PyFloat_AsDouble(a) : 0.0;
+        Py_DECREF(a);
+        if (PyErr_Occurred()) return -1;
+    }
+    return 0;
+}
+
+/* AbsentThenAppearing.command: p = (t_go, v, side) */
+static int cmd_absent(Leader *L, double t, double y, double th, double *v, double *w) {
+    const double *p = L->p;
+    if (t < p[0]) { *v = 0.0; *w = 0.0; return 0; }
+    int turning = L->turning, done = L->done;
+    if (!done && !turning && p[2] * y <= 0.15) turning = 1;
+    *v = p[1]; *w = 0.0;
+    if (turning) {
+        if (fabs(py_remainder(th, 2 * M_PI)) < 0.05) { turning = 0; done = 1; }
+        else *w = p[2] * 1.5;
+    }
+    return write_state(L, turning, done, 0, 0.0);
+}
+
+/* RoomPatrol.command: p = (v, x0, y0, x1, y1, turn_margin, rate), the switch times */
+static int cmd_room(Leader *L, double t, double x, double y, double th, double *v_out, double *w_out) {
+    const double *p = L->p;
+    double v = p[0], rate = p[6];
+    if (L->n_sw) v = bisect_right(L->sw, L->n_sw, t) % 2 == 0 ? p[0] : 0.0;
+    double vmin = 0.1 > v ? 0.1 : v; /* max(v, 0.1) */
+    if (L->has_target) {
+        double err = py_remainder(L->target - th, 2 * M_PI);
+        if (fabs(err) < 0.03) {
+            if (write_state(L, 0, 0, 0, 0.0)) return -1;
+        } else {
+            *v_out = vmin; *w_out = copysign(rate, err);
+            return 0;
+        }
+    }
+    double c = cos(th), s = sin(th);
+    double ahead = to_walls(p, x, y, c, s);
+    if (ahead < p[5]) {
+        double lx = -s, ly = c;
+        double left = to_walls(p, x, y, lx, ly);
+        /* right: the same four terms along (−lx, −ly), each as the Python spells it */
+        double x0 = p[1], y0 = p[2], x1 = p[3], y1 = p[4];
+        double right = min4(lx < -1e-6 ? (x1 - x) / -lx : Py_HUGE_VAL, lx > 1e-6 ? (x0 - x) / -lx : Py_HUGE_VAL,
+                            ly < -1e-6 ? (y1 - y) / -ly : Py_HUGE_VAL, ly > 1e-6 ? (y0 - y) / -ly : Py_HUGE_VAL);
+        double base = (py_round(th / (M_PI / 2)) + 0.0) * (M_PI / 2); /* round() is an int: no -0 */
+        double target = base + (left >= right ? M_PI / 2 : -(M_PI / 2));
+        if (write_state(L, 0, 0, 1, target)) return -1;
+        *v_out = vmin; *w_out = copysign(rate, py_remainder(target - th, 2 * M_PI));
+        return 0;
+    }
+    *v_out = v; *w_out = 0.0;
+    return 0;
+}
+
 /* the scenario's command(t, pose): 0, or -1 with an exception set (a callback that failed) */
 static int command(Leader *L, double t, double ang, double *v, double *w) {
     const double *p = L->p;
     switch (L->kind) {
+    case K_ABSENT: {
+        LVect pos = L->get_position(L->cp_body);
+        return cmd_absent(L, t, pos.y, ang, v, w);
+    }
+    case K_ROOM: {
+        LVect pos = L->get_position(L->cp_body);
+        return cmd_room(L, t, pos.x, pos.y, ang, v, w);
+    }
     case K_CRUISE:
         *v = p[0]; *w = 0.0;
         return 0;
@@ -342,36 +468,47 @@ static int Leader_init(Leader *L, PyObject *args, PyObject *kwds) {
     if (seq == NULL) return -1;
     Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
     int want = KIND_PARAMS[k];
-    if ((want >= 0 && n != want) || (want < 0 && n < 1)) {
+    if ((want >= 0 && n != want) || (want < 0 && n < -want)) {
         PyErr_Format(PyExc_ValueError, "Leader: kind %s takes %s%d params, got %zd", kind, want < 0 ? "at least " : "",
-                     want < 0 ? 1 : want, n);
+                     want < 0 ? -want : want, n);
         Py_DECREF(seq);
         return -1;
     }
+    Py_ssize_t n_fixed = want < 0 ? -want : n; /* the params before the switch times */
     double *sw = NULL;
-    if (k == K_STOPGO && n > 1) {
-        sw = PyMem_Malloc(sizeof(double) * (size_t)(n - 1));
+    if (want < 0 && n > n_fixed) {
+        sw = PyMem_Malloc(sizeof(double) * (size_t)(n - n_fixed));
         if (sw == NULL) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
     }
-    double p[6] = {0};
+    double p[7] = {0};
     for (Py_ssize_t i = 0; i < n; i++) {
         double x = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
         if (PyErr_Occurred()) { PyMem_Free(sw); Py_DECREF(seq); return -1; }
-        if (k == K_STOPGO && i > 0) sw[i - 1] = x;
+        if (i >= n_fixed) sw[i - n_fixed] = x;
         else p[i] = x;
     }
     Py_DECREF(seq);
-    if (k == K_CALLBACK && !PyCallable_Check(cmd)) {
+    if ((k == K_CALLBACK || k == K_ABSENT || k == K_ROOM) && !PyCallable_Check(cmd)) {
         PyMem_Free(sw);
-        PyErr_SetString(PyExc_TypeError, "Leader: kind callback needs a callable command(t, pose)");
+        PyErr_Format(PyExc_TypeError, "Leader: kind %s needs a callable command(t, pose)", kind);
         return -1;
     }
+    PyObject *scen = NULL; /* the scenario whose state the command keeps: the bound method's object */
+    if (k == K_ABSENT || k == K_ROOM) {
+        scen = PyObject_GetAttrString(cmd, "__self__");
+        if (scen == NULL) {
+            PyMem_Free(sw);
+            PyErr_Format(PyExc_TypeError, "Leader: kind %s needs the scenario's bound command", kind);
+            return -1;
+        }
+    }
+    Py_XSETREF(L->scenario, scen);
     Py_INCREF(body); Py_XSETREF(L->body, body);
     Py_INCREF(space); Py_XSETREF(L->space, space);
     Py_INCREF(cmd); Py_XSETREF(L->command, cmd);
     PyMem_Free(L->sw);
     L->sw = sw;
-    L->n_sw = k == K_STOPGO ? n - 1 : 0;
+    L->n_sw = want < 0 ? n - n_fixed : 0;
     memcpy(L->p, p, sizeof p);
     L->kind = k;
     L->uses_pose = uses_pose;
@@ -384,7 +521,7 @@ static int Leader_init(Leader *L, PyObject *args, PyObject *kwds) {
     L->get_position = (lget_vect_fn)(uintptr_t)a[4];
     L->set_velocity = (lset_vect_fn)(uintptr_t)a[5];
     L->set_angular_velocity = (lset_double_fn)(uintptr_t)a[6];
-    return 0;
+    return read_state(L);
 }
 
 static int Leader_traverse(Leader *L, visitproc visit, void *arg) {
@@ -393,6 +530,7 @@ static int Leader_traverse(Leader *L, visitproc visit, void *arg) {
     Py_VISIT(L->body);
     Py_VISIT(L->space);
     Py_VISIT(L->command);
+    Py_VISIT(L->scenario);
     return 0;
 }
 
@@ -402,6 +540,7 @@ static int Leader_clear(Leader *L) {
     Py_CLEAR(L->body);
     Py_CLEAR(L->space);
     Py_CLEAR(L->command);
+    Py_CLEAR(L->scenario);
     return 0;
 }
 
@@ -426,7 +565,7 @@ static PyObject *Leader_run(Leader *L, PyObject *const *args, Py_ssize_t nargs) 
         return NULL;
     }
     PyObject *core = args[0];
-    if (sf_core_check_bound(core)) return NULL;
+    if (sf_core_check_bound(core) || read_state(L)) return NULL;
     long k0 = PyLong_AsLong(args[1]), k1 = PyLong_AsLong(args[2]), delay = PyLong_AsLong(args[3]);
     double d[9];
     for (int i = 0; i < 9; i++) d[i] = PyFloat_AsDouble(args[4 + i]);
@@ -598,7 +737,7 @@ static PyObject *Leader_period(Leader *L, PyObject *const *args, Py_ssize_t narg
         return NULL;
     }
     PyObject *core = args[0];
-    if (sf_core_check_bound(core)) return NULL;
+    if (sf_core_check_bound(core) || read_state(L)) return NULL;
     bitgen_t *bg = bitgen_of(args[1]);
     if (bg == NULL) return NULL;
     double lo = PyFloat_AsDouble(args[2]), hi = PyFloat_AsDouble(args[3]);
@@ -684,7 +823,7 @@ static PyObject *Leader_draws(Leader *L, PyObject *args) {
 static PyObject *Leader_command(Leader *L, PyObject *args) {
     double t, ang, v, w;
     if (!PyArg_ParseTuple(args, "dd", &t, &ang)) return NULL;
-    if (command(L, t, ang, &v, &w)) return NULL;
+    if (read_state(L) || command(L, t, ang, &v, &w)) return NULL;
     return Py_BuildValue("(dd)", v, w);
 }
 

@@ -164,6 +164,9 @@ class AbsentThenAppearing(Scenario):
         self.turning = False
         self.done = False
 
+    def compiled(self):
+        return ("absent_then_appearing", (self.t_go, self.v, self.side))  # state: turning, done (read, written)
+
     def command(self, t, pose):
         if t < self.t_go:
             return 0.0, 0.0
@@ -245,6 +248,10 @@ class RoomPatrol(Scenario):
                 y = (y1 - depth / 2) if wall == 0 else (y0 + depth / 2)
                 out.append((x, y, size, depth))
         return out
+
+    def compiled(self):
+        # state: target (read before each compiled run, written when it changes)
+        return ("room", (self.v, *self.bounds, self.turn_margin, self.rate, *self.switch))
 
     def command(self, t, pose):
         v = self.v

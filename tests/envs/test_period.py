@@ -203,6 +203,10 @@ def test_compiled_period_errors_name_what_is_wrong(monkeypatch):
         Leader(w.leader, w.space, (1, 1, 1, 0, 1, 1, 1), 0.01, 1.0, "cruise", (0.3,), None, False)
     with pytest.raises(ValueError, match="h must be positive"):
         Leader(w.leader, w.space, addresses, -0.01, 1.0, "cruise", (0.3,), None, False)
+    with pytest.raises(ValueError, match="room takes at least 7 params, got 3"):
+        Leader(w.leader, w.space, addresses, 0.01, 1.0, "room", (0.1, 0.2, 0.3), w.scenario.command, True)
+    with pytest.raises(TypeError, match="bound command"):
+        Leader(w.leader, w.space, addresses, 0.01, 1.0, "absent_then_appearing", (0.1, 0.2, 1.0), lambda t, pose: (0.0, 0.0), True)
     with pytest.raises(TypeError, match="callable command"):
         Leader(w.leader, w.space, addresses, 0.01, 1.0, "callback", (), None, True)
     bare = Leader(w.leader, w.space, addresses, 0.01, 1.0, "cruise", (0.3,), None, False)
@@ -235,3 +239,28 @@ def test_draws_in_c_are_the_generators_stream(monkeypatch):
             assert _bits(got) == _bits(want)
     with pytest.raises(ValueError):
         w._loop.draws(object(), 0.0, 0.0, False, 0)
+
+
+@needs_core
+@pytest.mark.parametrize("scenario", ["absent_then_appearing", "room_patrol", "room_clutter"])
+def test_stateful_commands_keep_the_scenarios_state(monkeypatch, scenario):
+    """The pose-steered scripts transcribed: their state (turning/done, target) stays in the
+    Scenario object, read before each compiled run and written when it changes, so that a world
+    stepped alternately by the compiled period and the Python reference goes on bit for bit."""
+    fast, ref = _pair(monkeypatch, {}, scenario, seed=21)
+    assert fast.scenario.compiled()[0] in ("absent_then_appearing", "room")
+    changes = 0
+    state = lambda sc: (getattr(sc, "turning", None), getattr(sc, "done", None), getattr(sc, "target", None))
+    for k in range(500):
+        before = state(fast.scenario)
+        if k % 50 == 49:  # the reference's loop on the compiled world now and then
+            loop, fast._loop = fast._loop, None
+            a = fast.step_period(0.4, 0.4)
+            fast._loop = loop
+        else:
+            a = fast.step_period(0.4, 0.4)
+        b = ref.step_period(0.4, 0.4)
+        assert _period_bits(a) == _period_bits(b) and _state_bits(fast) == _state_bits(ref)
+        assert state(fast.scenario) == state(ref.scenario)
+        changes += state(fast.scenario) != before
+    assert changes >= 2  # the script turned (and stopped turning) in these 25 s
