@@ -135,9 +135,7 @@ class SonarFollowVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         acts = self._check_actions(actions)
         n = self.num_envs
-        rewards = np.zeros(n, dtype=np.float64)
-        term = np.zeros(n, dtype=bool)
-        trunc = np.zeros(n, dtype=bool)
+        rewards, term, trunc = [0.0] * n, [False] * n, [False] * n  # to arrays once, at the end
         infos: list[dict] = []
         same_step = self.autoreset_mode is AutoresetMode.SAME_STEP
         obs_buf, done = self._obs, self._done
@@ -157,7 +155,8 @@ class SonarFollowVectorEnv(VectorEnv):
                         done[i] = True
             obs_buf[i] = obs
             infos.append(info)
-        return obs_buf.copy(), rewards, term, trunc, infos
+        return (obs_buf.copy(), np.array(rewards, dtype=np.float64), np.array(term, dtype=bool),
+                np.array(trunc, dtype=bool), infos)
 
     def step(self, actions):
         obs, rewards, term, trunc, infos = self.step_each(actions)

@@ -124,6 +124,7 @@ class SonarFollowEnv(gym.Env):
         self._gap_scale = rw.gap_scale_m
         self._search_v, self._search_w = rw.search_speed_m_s, rw.search_max_yaw_rate_rad_s
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
+        self._d_safe, self._band = rw.safety_distance_m, rw.band_m
         self.world: World | None = None
         self._renderer = None
 
@@ -184,12 +185,12 @@ class SonarFollowEnv(gym.Env):
     # ------------------------------------------------------------------------------------------
     def _rewards(self, res, effort: float, gap: float, bearing: float, body_velocity) -> dict[str, float]:
         w_gap, w_band, w_bear, w_coll, w_lost, w_eff, w_search = self._w
-        err = abs(gap - self.cfg.reward.safety_distance_m)
+        err = abs(gap - self._d_safe)
         vis = res.leader_echo[0] or res.leader_echo[1]  # what the sensors returned, not geometry
         bearing = abs(bearing)
         return {
             "gap": w_gap * (1.0 - min(err / self._gap_scale, 1.0) if vis else 0.0),
-            "in_band": w_band * (1.0 if vis and err <= self.cfg.reward.band_m else 0.0),
+            "in_band": w_band * (1.0 if vis and err <= self._band else 0.0),
             "bearing": -w_bear * (min(bearing / self._half_cone, 1.0) if vis else 1.0),
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
