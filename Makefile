@@ -27,7 +27,7 @@ core:                     ## the compiled physics core (pip install -e builds it
 	@ls envs/_core*.so >/dev/null 2>&1 || rm -f $(CORE_STAMP)   # a deleted build is rebuilt
 	@$(MAKE) --no-print-directory $(CORE_STAMP)
 
-$(CORE_STAMP): $(STAMP) envs/_core.c envs/_sonar.c envs/_period.c envs/_core.h envs/core.py setup.py
+$(CORE_STAMP): $(STAMP) envs/_core.c envs/_sonar.c envs/_period.c envs/_batch.c envs/_core.h envs/core.py setup.py
 	$(BIN)/python setup.py -q build_ext --inplace
 	touch $@
 

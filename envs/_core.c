@@ -464,7 +464,7 @@ PyMODINIT_FUNC PyInit__core(void) {
         Py_DECREF(m);
         return NULL;
     }
-    if (sf_sonar_add(m) < 0 || sf_leader_add(m) < 0) {
+    if (sf_sonar_add(m) < 0 || sf_leader_add(m) < 0 || sf_batch_add(m) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -32,6 +32,24 @@ int sf_sonar_check(PyObject *o);
 
 /* _sonar.c: adds the Sonar type to the module; 0 on success, -1 with an exception set */
 int sf_sonar_add(PyObject *module);
+/* one control period's results (Leader.period) */
+typedef struct {
+    long ticks[2];
+    double widths[2], energy;
+    int echo[2], visible;
+} SfPeriod;
+
+/* _period.c: World.step_period on a compiled world: its draws from the bit generator's capsule,
+ * the sonar and the substeps; state = (cur_l, cur_r, t, speed, vel_angle (NaN: none), w) in
+ * and out; 0, or -1 with an exception set. sf_leader_truth: World.truth as 14 doubles (gap,
+ * bearing, follower pose, leader pose, follower body velocity, leader velocity). */
+int sf_leader_check(PyObject *o);
+int sf_leader_period(PyObject *leader, PyObject *core, PyObject *capsule, double lo, double hi, int jitter,
+                     long delay, double new_l, double new_r, double state[6], SfPeriod *out);
+int sf_leader_truth(PyObject *leader, double out[14]);
+/* _batch.c: adds step_envs (the batched env's step) */
+int sf_batch_add(PyObject *module);
+
 /* _period.c: adds the Leader type (the scripted leader and the world's substep loop) */
 int sf_leader_add(PyObject *module);
 

@@ -74,6 +74,8 @@ typedef struct {
     lget_double_fn get_angular_velocity;
 } Leader;
 
+static PyTypeObject LeaderType;
+
 /* CPython's float_rem (x % y) */
 static double py_fmod(double vx, double wx) {
     double mod = fmod(vx, wx);
@@ -672,11 +674,7 @@ fail:
     return NULL;
 }
 
-typedef struct {
-    long ticks[2];
-    double widths[2], energy;
-    int echo[2], visible;
-} PeriodOut;
+typedef SfPeriod PeriodOut;
 
 /* World.step_period after its draws: the sonar and the substeps; the state in and out */
 static int run_period(Leader *L, PyObject *core, const double noise[2], const double drop[2], long delay,
@@ -719,6 +717,30 @@ static int run_period(Leader *L, PyObject *core, const double noise[2], const do
     out->visible = visible;
     out->energy = energy;
     *p_cur_l = cur_l; *p_cur_r = cur_r; *p_t = t; *p_speed = speed; *p_va = va; *p_w = w;
+    return 0;
+}
+
+int sf_leader_period(PyObject *leader, PyObject *core, PyObject *capsule, double lo, double hi, int jitter,
+                     long delay, double new_l, double new_r, double state[6], SfPeriod *out) {
+    Leader *L = (Leader *)leader;
+    if (L->cp_body == NULL || L->sonar == NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Leader.period: set_sonar() first");
+        return -1;
+    }
+    if (read_state(L)) return -1;
+    bitgen_t *bg = bitgen_of(capsule);
+    if (bg == NULL) return -1;
+    double noise[2], drop[2];
+    draw(bg, lo, hi, jitter, L->h, &delay, noise, drop);
+    return run_period(L, core, noise, drop, delay, new_l, new_r, &state[0], &state[1], &state[2], &state[3],
+                      &state[4], &state[5], out);
+}
+
+int sf_leader_check(PyObject *o) {
+    if (!PyObject_TypeCheck(o, &LeaderType)) {
+        PyErr_Format(PyExc_TypeError, "a sonarfollow.envs._core.Leader is needed, got %.80s", Py_TYPE(o)->tp_name);
+        return -1;
+    }
     return 0;
 }
 
@@ -773,10 +795,11 @@ static PyObject *Leader_set_truth(Leader *L, PyObject *args) {
 
 /* truth() -> (gap, bearing, follower_pose, leader_pose, follower_velocity, leader_velocity):
  * World.gap_and_bearing, follower_pose, leader_pose, body_velocity and leader_velocity */
-static PyObject *Leader_truth(Leader *L, PyObject *Py_UNUSED(ignored)) {
+int sf_leader_truth(PyObject *leader, double o[14]) {
+    Leader *L = (Leader *)leader;
     if (L->cp_body == NULL || L->f_body == NULL || L->get_velocity == NULL) {
         PyErr_SetString(PyExc_RuntimeError, "Leader.truth: set_sonar() and set_truth() first");
-        return NULL;
+        return -1;
     }
     void *fb = L->f_body, *lb = L->cp_body;
     LVect fp = L->get_position(fb), lp = L->get_position(lb);
@@ -801,8 +824,16 @@ static PyObject *Leader_truth(Leader *L, PyObject *Py_UNUSED(ignored)) {
     double bvx = ca * fv.x + sa * fv.y, bvy = -sa * fv.x + ca * fv.y, bw = L->get_angular_velocity(fb);
     LVect lv = L->get_velocity(lb);
     double lw = L->get_angular_velocity(lb);
-    return Py_BuildValue("(dd(ddd)(ddd)(ddd)(ddd))", gap, bearing, fp.x, fp.y, fth, lp.x, lp.y, lth, bvx, bvy, bw,
-                         lv.x, lv.y, lw);
+    double v14[14] = {gap, bearing, fp.x, fp.y, fth, lp.x, lp.y, lth, bvx, bvy, bw, lv.x, lv.y, lw};
+    memcpy(o, v14, sizeof v14);
+    return 0;
+}
+
+static PyObject *Leader_truth(Leader *L, PyObject *Py_UNUSED(ignored)) {
+    double o[14];
+    if (sf_leader_truth((PyObject *)L, o)) return NULL;
+    return Py_BuildValue("(dd(ddd)(ddd)(ddd)(ddd))", o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8], o[9], o[10],
+                         o[11], o[12], o[13]);
 }
 
 /* draws(capsule, jitter_lo, jitter_hi, jitter, delay) -> (noise0, noise1, drop0, drop1, delay):

@@ -24,12 +24,14 @@ observation and info of the episode in ``infos["final_obs"]`` / ``infos["final_i
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sonarfollow.envs import core
 from sonarfollow.envs.config import EnvConfig, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
@@ -87,6 +89,18 @@ class SonarFollowVectorEnv(VectorEnv):
         self._obs = np.zeros((self.num_envs, n_obs), dtype=np.float32)
         self._done = np.zeros(self.num_envs, dtype=bool)
         self._started = False
+        self._consts = self._compiled_consts()
+
+    def _compiled_consts(self) -> tuple | None:
+        """What ``_core.step_envs`` (the whole batch's step in one compiled call, ``envs/_batch.c``)
+        needs of the shared configuration, or None: each env steps itself in Python (the Python
+        reference core, or a CPython whose ``sum`` is not the plain one _batch.c transcribes)."""
+        if core.choice() != "compiled" or sys.version_info >= (3, 12):
+            return None
+        e = self.envs[0]
+        spec = e.inputs.spec
+        return (e._w, e._d_safe, e._band, e._gap_scale, e._half_cone, e._search_v, e._search_w, spec.max_ticks,
+                spec.history, spec.memory_periods, e.inputs._plan)
 
     # ------------------------------------------------------------------------------------------
     def _seeds(self, seed) -> list[int | None]:
@@ -139,6 +153,26 @@ class SonarFollowVectorEnv(VectorEnv):
         infos: list[dict] = []
         same_step = self.autoreset_mode is AutoresetMode.SAME_STEP
         obs_buf, done = self._obs, self._done
+        if self._consts is not None:  # every env's step_clipped in one compiled call
+            stepped = core.compiled.step_envs(self.envs, acts, (~done).tolist(), obs_buf, self._consts)
+            for i, env in enumerate(self.envs):
+                if done[i]:  # NEXT_STEP: this step is the reset
+                    obs, info = env.reset()
+                    done[i] = False
+                    obs_buf[i] = obs
+                else:
+                    rewards[i], term[i], trunc[i], info = stepped[i]
+                    if term[i] or trunc[i]:
+                        if same_step:
+                            final_obs, final_info = obs_buf[i].copy(), info
+                            obs, info = env.reset()
+                            info = {**info, "final_obs": final_obs, "final_info": final_info}
+                            obs_buf[i] = obs
+                        else:
+                            done[i] = True
+                infos.append(info)
+            return (obs_buf.copy(), np.array(rewards, dtype=np.float64), np.array(term, dtype=bool),
+                    np.array(trunc, dtype=bool), infos)
         for i, env in enumerate(self.envs):
             if done[i]:  # NEXT_STEP: this step is the reset
                 obs, info = env.reset()

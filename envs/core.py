@@ -14,7 +14,7 @@ import os
 import warnings
 from pathlib import Path
 
-SOURCES = ("_core.c", "_sonar.c", "_period.c", "_core.h")
+SOURCES = ("_core.c", "_sonar.c", "_period.c", "_batch.c", "_core.h")
 """The compiled core's sources (in envs/), in the order their digest reads them."""
 
 

@@ -272,9 +272,10 @@ class World:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
         self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
+        self._capsule = rng.bit_generator.capsule  # the compiled period draws from it
         self._set_loop_sonar()
 
-    _UNPICKLED = ("_step_body", "_loop")  # bound to this cpBody and cpSpace: rebuilt on unpickling
+    _UNPICKLED = ("_step_body", "_loop", "_capsule")  # bound to this cpBody, cpSpace, bit generator: rebuilt
 
     def __getstate__(self) -> dict:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -283,6 +284,7 @@ class World:
         self.__dict__.update(state)
         self._step_body = _bind_body(self.robot.core, self.body)
         self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
+        self._capsule = self.rng.bit_generator.capsule
         self._set_loop_sonar()
 
     def _set_loop_sonar(self) -> None:
@@ -392,7 +394,7 @@ class World:
             lo, hi = self._delay_range or (0.0, 0.0)
             (t0, t1, w0, w1, e0, e1, visible, energy, dl, dr, self.t, self.leader_speed, va,
              self._leader_w) = self._loop.period(
-                self.robot.core, self.rng.bit_generator.capsule, lo, hi, self._delay_range is not None,
+                self.robot.core, self._capsule, lo, hi, self._delay_range is not None,
                 self.delay_substeps, duty_l, duty_r, self.duty[0], self.duty[1], self.t, self.leader_speed,
                 math.nan if va is None else va, self._leader_w)
             self._leader_vel_angle = None if math.isnan(va) else va
