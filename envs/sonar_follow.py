@@ -167,6 +167,8 @@ class SonarFollowEnv(gym.Env):
     def step_clipped(self, dl: float, dr: float):
         """:meth:`step` of a duty pair already checked finite and clipped to [−1, 1] (Python
         floats): what the batched env calls with the whole batch's actions checked at once."""
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
         res = self.world.step_period(dl, dr)
         self.steps += 1
         self.inputs.push(res.ticks)
