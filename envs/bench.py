@@ -134,6 +134,7 @@ class ProcessBatches:
         self.processes = processes
         self._barrier = ctx.Barrier(processes)
         self._pool = ctx.Pool(processes, initializer=_worker_init, initargs=(num_envs // processes, self._barrier))
+        self.time(processes * num_envs, 0)  # every worker started and warm before any timing of this run
 
     def time(self, steps: int, seed: int) -> float:
         """Aggregate env steps per second of ``steps`` env steps in all, split over the processes."""
