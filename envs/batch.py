@@ -197,12 +197,94 @@ class SonarFollowVectorEnv(VectorEnv):
         return obs, rewards, term, trunc, self._vector_infos(infos)
 
     def _vector_infos(self, infos: list[dict]) -> dict[str, Any]:
-        out: dict[str, Any] = {}
-        for i, info in enumerate(infos):
-            out = self._add_info(out, info, i)
+        """Gymnasium's dict of per-env arrays with ``_key`` masks (``VectorEnv._add_info`` env by
+        env, its reference), built key by key (:func:`batch_infos`; a test holds them equal)."""
+        out = batch_infos(infos, self.num_envs)
+        if out is None:  # a key with a dict in one env and not in another: the reference's own way
+            out = {}
+            for i, info in enumerate(infos):
+                out = self._add_info(out, info, i)
         return out
 
     def close_extras(self, **kwargs) -> None:
         for env in self.envs:
             env.close()
 
+
+
+_SCALARS = (int, float, bool)
+
+
+def batch_infos(infos: list[dict], num_envs: int) -> dict[str, Any] | None:
+    """What ``VectorEnv._add_info`` gives for the infos of envs 0..n−1 in turn — the same keys in
+    the same order, the same dtypes and values, the same masks — one array per key instead of one
+    assignment per env and key; None if some key holds a dict in one env and not in another."""
+    if num_envs and len(infos) == num_envs:
+        keys = tuple(infos[0])
+        if all(tuple(info) == keys for info in infos):  # the common case: every env has every key
+            return _uniform_infos(infos, keys, num_envs)
+    per_key: dict[str, list[tuple[int, Any]]] = {}
+    for i, info in enumerate(infos):
+        for key, value in info.items():
+            per_key.setdefault(key, []).append((i, value))
+    out: dict[str, Any] = {}
+    for key, items in per_key.items():
+        idx = [i for i, _ in items]
+        values = [v for _, v in items]
+        first = values[0]
+        nested = [isinstance(v, dict) for v in values]
+        if key == "final_obs":
+            array = np.full(num_envs, fill_value=None, dtype=object)
+            for i, v in items:
+                array[i] = v
+        elif any(nested):
+            if not all(nested):
+                return None
+            sub = [{} for _ in range(num_envs)]
+            for i, v in items:
+                sub[i] = v
+            array = batch_infos(sub, num_envs)
+            if array is None:
+                return None
+        elif type(first) in _SCALARS or issubclass(type(first), np.number):
+            array = np.zeros(num_envs, dtype=type(first))
+            array[idx] = values
+        elif isinstance(first, np.ndarray):
+            array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+            for i, v in items:
+                array[i] = v
+        else:  # tuples, strings, ...: one object each (never unpacked into the array)
+            array = np.full(num_envs, fill_value=None, dtype=object)
+            for i, v in items:
+                array[i] = v
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        mask[idx] = True
+        out[key], out[f"_{key}"] = array, mask
+    return out
+
+
+def _uniform_infos(infos: list[dict], keys: tuple, num_envs: int) -> dict[str, Any] | None:
+    """:func:`batch_infos` of infos that all have ``keys``, in that order."""
+    out: dict[str, Any] = {}
+    for key in keys:
+        values = [info[key] for info in infos]
+        first = values[0]
+        if key == "final_obs":
+            array = np.fromiter(values, dtype=object, count=num_envs)
+        elif isinstance(first, dict) or any(isinstance(v, dict) for v in values):
+            if not all(isinstance(v, dict) for v in values):
+                return None
+            array = batch_infos(values, num_envs)
+            if array is None:
+                return None
+        elif type(first) in _SCALARS or issubclass(type(first), np.number):
+            array = np.zeros(num_envs, dtype=type(first))
+            array[:] = values
+        elif isinstance(first, np.ndarray):
+            array = np.zeros((num_envs, *first.shape), dtype=first.dtype)
+            for i, v in enumerate(values):
+                array[i] = v
+        else:  # one object each, never unpacked (fromiter stores the items themselves)
+            array = np.fromiter(values, dtype=object, count=num_envs)
+        out[key], out[f"_{key}"] = array, np.ones(num_envs, dtype=np.bool_)
+    return out

@@ -128,3 +128,43 @@ def test_compiled_batch_falls_back_per_env_and_refuses_bad_input(monkeypatch):
     with pytest.raises(RuntimeError, match="call reset"):
         step(fresh.envs, [[0.0, 0.0]] * 2, [True] * 2, np.zeros((2, 12), np.float32), fresh._consts)
     assert math.isfinite(float(rew.sum()))
+
+
+def _infos_canon(d):
+    out = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.append((k, "dict", _infos_canon(v)))
+        elif v.dtype == object:
+            out.append((k, "object", tuple(_canon(x) for x in v)))
+        else:
+            out.append((k, v.dtype.str, v.shape, v.tobytes()))
+    return tuple(out)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_infos_are_gymnasiums_add_info(mode):
+    """batch_infos gives Gymnasium's _add_info result (keys, order, dtypes, values, masks), the
+    final_obs/final_info of SAME_STEP and the partial keys of NEXT_STEP resets included."""
+    from sonarfollow.envs.batch import batch_infos
+
+    n = 5
+    venv = SonarFollowVectorEnv(n, overrides={"episode": {"duration_s": 0.5}}, autoreset_mode=mode)
+    _, infos = venv.reset_each(seed=0)
+    checked = 0
+    for a in np.random.default_rng(1).uniform(-1, 1, (30, n, 2)):
+        ref = {}
+        for i, info in enumerate(infos):
+            ref = venv._add_info(ref, info, i)
+        assert _infos_canon(batch_infos(infos, n)) == _infos_canon(ref)
+        checked += any("final_info" in x for x in infos)
+        _, _, _, _, infos = venv.step_each(a)
+    assert checked > 0 or mode is AutoresetMode.NEXT_STEP
+    mixed = [{"a": {"x": 1.0}}, {"a": 2.0}]
+    assert batch_infos(mixed, 2) is None
+    ints = [{"k": 3}, {}, {"k": 4.5}]  # the first env's type decides the dtype, as in _add_info
+    v3, ref = SonarFollowVectorEnv(3), {}
+    for i, info in enumerate(ints):
+        ref = v3._add_info(ref, info, i)
+    got = batch_infos(ints, 3)
+    assert got["k"].dtype == ref["k"].dtype and got["k"].tolist() == ref["k"].tolist()
