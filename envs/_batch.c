@@ -9,7 +9,8 @@
  * The state stays in the Python objects (World, SkidSteer, InputState, the env): read from and
  * written to their instance dicts, so that the single env's Python step, pickling and the
  * firmware harness see what they always saw. An env whose world is not compiled, or whose
- * pymunk space has work only Space.step does, is stepped by its own step_clipped.
+ * pymunk space has work only Space.step does, or that renders, is stepped by its own
+ * _step_reference (the Python step).
  *
  * Bit-exact with the Python by the rules of _core.c; Python's sum() of the terms is CPython
  * 3.11's (a plain left-to-right float sum from 0: envs/batch.py uses this before 3.12 only).
@@ -35,7 +36,7 @@ static const char *const KEY_NAMES[K_COUNT] = {
     "world", "steps", "inputs", "prev_action", "max_steps", "_loop", "robot", "core", "space", "_capsule",
     "_delay_range", "delay_substeps", "duty", "t", "leader_speed", "_leader_vel_angle", "_leader_w", "contacts",
     "_touched", "_held_key", "h", "hist", "since", "last", "prev", "primed", "scenario", "name", "_bodies_to_check",
-    "_add_later", "_remove_later", "_post_step_callbacks", "step_clipped", "render_mode",
+    "_add_later", "_remove_later", "_post_step_callbacks", "_step_reference", "render_mode",
     "rewards", "gap_m", "bearing_rad", "collision", "leader_visible", "leader_echo", "leader_in_beam", "ticks",
     "echo_us", "energy_j", "follower_pose", "leader_pose", "leader_velocity", "follower_velocity", "t_s",
     "gap", "in_band", "bearing", "collision", "lost", "effort", "search"};
@@ -272,9 +273,9 @@ static PyObject *step_one(PyObject *env, PyObject *ed, PyObject *wd, const Const
     return Py_BuildValue("(dNNN)", total, PyBool_FromLong(collided), PyBool_FromLong(steps >= max_steps), info);
 }
 
-/* the fallback: env.step_clipped(dl, dr), its observation copied into the row */
+/* the fallback: env._step_reference(dl, dr) (step_clipped in Python), its observation copied into the row */
 static PyObject *step_python(PyObject *env, double dl, double dr, float *row, Py_ssize_t n_obs) {
-    PyObject *r = PyObject_CallMethod(env, "step_clipped", "dd", dl, dr);
+    PyObject *r = PyObject_CallMethod(env, "_step_reference", "dd", dl, dr);
     if (r == NULL) return NULL;
     PyObject *obs = PyTuple_Check(r) && PyTuple_GET_SIZE(r) == 5 ? PyTuple_GET_ITEM(r, 0) : NULL;
     Py_buffer b;

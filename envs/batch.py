@@ -24,7 +24,6 @@ observation and info of the episode in ``infos["final_obs"]`` / ``infos["final_i
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 import numpy as np
@@ -93,14 +92,8 @@ class SonarFollowVectorEnv(VectorEnv):
 
     def _compiled_consts(self) -> tuple | None:
         """What ``_core.step_envs`` (the whole batch's step in one compiled call, ``envs/_batch.c``)
-        needs of the shared configuration, or None: each env steps itself in Python (the Python
-        reference core, or a CPython whose ``sum`` is not the plain one _batch.c transcribes)."""
-        if core.choice() != "compiled" or sys.version_info >= (3, 12):
-            return None
-        e = self.envs[0]
-        spec = e.inputs.spec
-        return (e._w, e._d_safe, e._band, e._gap_scale, e._half_cone, e._search_v, e._search_w, spec.max_ticks,
-                spec.history, spec.memory_periods, e.inputs._plan)
+        needs of the shared configuration (the single env's), or None: each env steps itself."""
+        return self.envs[0]._consts
 
     # ------------------------------------------------------------------------------------------
     def _seeds(self, seed) -> list[int | None]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -10,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sonarfollow.contract import InputState, ObservationSpec
+from sonarfollow.envs import core
 from sonarfollow.envs.config import EnvConfig, load_env_config
 from sonarfollow.envs.world import World
 
@@ -127,6 +129,18 @@ class SonarFollowEnv(gym.Env):
         self._d_safe, self._band = rw.safety_distance_m, rw.band_m
         self.world: World | None = None
         self._renderer = None
+        self._consts = self._compiled_step_consts()
+        self._obs1 = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
+
+    def _compiled_step_consts(self) -> tuple | None:
+        """What the compiled step (``_core.step_envs``, ``envs/_batch.c``) needs of this env's
+        configuration, or None: :meth:`_step_reference` steps it (the Python reference core,
+        or a CPython whose ``sum`` is not the plain one _batch.c transcribes)."""
+        if core.choice() != "compiled" or sys.version_info >= (3, 12):
+            return None
+        spec = self.inputs.spec
+        return (self._w, self._d_safe, self._band, self._gap_scale, self._half_cone, self._search_v, self._search_w,
+                spec.max_ticks, spec.history, spec.memory_periods, self.inputs._plan)
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -166,7 +180,17 @@ class SonarFollowEnv(gym.Env):
 
     def step_clipped(self, dl: float, dr: float):
         """:meth:`step` of a duty pair already checked finite and clipped to [−1, 1] (Python
-        floats): what the batched env calls with the whole batch's actions checked at once."""
+        floats): in one compiled call (``_core.step_envs``, which falls back to
+        :meth:`_step_reference` for a world it cannot step) or in :meth:`_step_reference`."""
+        if self._consts is None:
+            return self._step_reference(dl, dr)
+        (reward, terminated, truncated, info), = core.compiled.step_envs([self], [[dl, dr]], [True], self._obs1,
+                                                                          self._consts)
+        return self._obs1[0].copy(), reward, terminated, truncated, info
+
+    def _step_reference(self, dl: float, dr: float):
+        """The step in Python: the readable reference of the compiled step (tests hold them
+        equal bit for bit); what a world on the Python core, or rendering, runs."""
         if self.world is None:
             raise RuntimeError("call reset() before step()")
         res = self.world.step_period(dl, dr)

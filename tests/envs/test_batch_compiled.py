@@ -57,6 +57,8 @@ def test_compiled_batch_is_the_single_env_bit_for_bit(mode, variant):
     venv = SonarFollowVectorEnv(n, overrides=over, autoreset_mode=mode)
     assert venv._consts is not None
     singles = [SonarFollowEnv(overrides=over) for _ in range(n)]
+    for env in singles:
+        env._consts = None  # the reference: the Python step
     scen = [{"scenario": s} for s in SCENARIOS]  # one env per scenario
     obs, _ = venv.reset(seed=seed, options=None)
     for i, env in enumerate(singles):
@@ -103,6 +105,7 @@ def test_compiled_batch_falls_back_per_env_and_refuses_bad_input(monkeypatch):
     venv = SonarFollowVectorEnv(3)
     venv.reset(seed=1)
     ref = SonarFollowEnv()
+    ref._consts = None
     ref.reset(seed=2)
     venv.envs[1].world._loop = None  # env 1 now steps in Python (its Python reference loop)
     a = np.full((3, 2), 0.5, np.float32)
@@ -168,3 +171,23 @@ def test_vector_infos_are_gymnasiums_add_info(mode):
         ref = v3._add_info(ref, info, i)
     got = batch_infos(ints, 3)
     assert got["k"].dtype == ref["k"].dtype and got["k"].tolist() == ref["k"].tolist()
+
+
+@needs_core
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_single_env_compiled_step_is_its_reference(scenario):
+    """SonarFollowEnv.step (the compiled step_envs on one env) against _step_reference: whole
+    infos, observations, rewards and the env's state bit for bit, episode end included."""
+    fast, ref = SonarFollowEnv(scenario=scenario, overrides={"episode": {"duration_s": 2.0}}), \
+        SonarFollowEnv(scenario=scenario, overrides={"episode": {"duration_s": 2.0}})
+    ref._consts = None
+    assert fast._consts is not None
+    for env in (fast, ref):
+        env.reset(seed=9)
+    for a in np.random.default_rng(4).uniform(-0.5, 1.0, (50, 2)).astype(np.float32):
+        got, want = fast.step(a), ref.step(a)
+        assert _canon(got) == _canon(want)
+        assert _env_state(fast) == _env_state(ref)
+        if got[2] or got[3]:
+            for env in (fast, ref):
+                env.reset()
