@@ -43,6 +43,24 @@ class Scenario:
     def setup(self) -> None:
         pass
 
+    STATE = ("turning", "done", "target")
+    """What a script changes as it runs: the compiled command reads it before each run and
+    writes it back (``envs/_period.c``); every other attribute is a parameter it was built with."""
+
+    def __setattr__(self, name: str, value) -> None:
+        object.__setattr__(self, name, value)
+        # a parameter changed after the world compiled the script (tools and tests stop the
+        # leader with scenario.v = 0.0): the world rebuilds its compiled copy
+        hook = self.__dict__.get("_on_change")
+        if hook is not None and name not in self.STATE and name != "_on_change":
+            hook()
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_on_change"}  # the world sets it again
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
     def command(self, t: float, pose: tuple[float, float, float] | None) -> tuple[float, float]:
         raise NotImplementedError
 

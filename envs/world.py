@@ -274,6 +274,7 @@ class World:
         self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
         self._capsule = rng.bit_generator.capsule  # the compiled period draws from it
         self._set_loop_sonar()
+        self.scenario._on_change = self._recompile_scenario
 
     _UNPICKLED = ("_step_body", "_loop", "_capsule")  # bound to this cpBody, cpSpace, bit generator: rebuilt
 
@@ -286,6 +287,14 @@ class World:
         self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
         self._capsule = self.rng.bit_generator.capsule
         self._set_loop_sonar()
+        self.scenario._on_change = self._recompile_scenario
+
+    def _recompile_scenario(self) -> None:
+        """A parameter of the scenario changed: a new compiled loop with its parameters now (the
+        state it runs on stays in the Python objects, so nothing else is lost)."""
+        if getattr(self, "_loop", None) is not None:
+            self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
+            self._set_loop_sonar()
 
     def _set_loop_sonar(self) -> None:
         """Give the compiled loop the sonar's part of the period (``Leader.set_sonar``): the

@@ -264,3 +264,22 @@ def test_stateful_commands_keep_the_scenarios_state(monkeypatch, scenario):
         assert state(fast.scenario) == state(ref.scenario)
         changes += state(fast.scenario) != before
     assert changes >= 2  # the script turned (and stopped turning) in these 25 s
+
+
+@needs_core
+@pytest.mark.parametrize("scenario", ["cruise", "stop_and_go", "room_patrol"])
+def test_changed_script_parameters_reach_the_compiled_loop(monkeypatch, scenario):
+    """A scenario parameter set after the world compiled it (scenario.v = 0.0 stops the leader,
+    as calibrate.py and tests do) is what the compiled loop runs from then on."""
+    fast, ref = _pair(monkeypatch, {}, scenario, seed=2)
+    for k in range(80):
+        if k == 20:
+            for w in (fast, ref):
+                w.scenario.v = 0.0
+        a, b = fast.step_period(0.2, 0.2), ref.step_period(0.2, 0.2)
+        assert _period_bits(a) == _period_bits(b) and _state_bits(fast) == _state_bits(ref)
+    assert fast.leader_speed == 0.0 or scenario == "room_patrol"  # room_patrol turns at 0.1 m/s
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
+    twin = pickle.loads(pickle.dumps(fast))
+    twin.scenario.v = 0.3
+    assert twin._loop is not None and twin._loop is not fast._loop and fast.scenario.v == 0.0
