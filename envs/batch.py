@@ -8,10 +8,13 @@ What is batched and what is not (measured, ``sonarfollow bench``): the N worlds 
 configuration (loaded and validated once), one action array is checked and clipped for all of
 them at once, and the observations are written straight into one preallocated ``(N, n)`` array
 — no subprocesses, no pipes, no pickling of observations and infos per step, which is what an
-8-env ``SubprocVecEnv`` spends most of its time on. Each world still steps its own pymunk space
-and its own skid-steer dynamics (:meth:`World.step_period`), so env i of the batch is, by
-construction, the very same computation as a single ``SonarFollowEnv``: the trajectories are
-bit for bit those of the single env (tested), not equal within a tolerance.
+8-env ``SubprocVecEnv`` spends most of its time on. With the compiled core the whole batch steps
+in one compiled call (``_core.step_envs``, ``envs/_batch.c``: per env the period, the readings,
+the rewards, the info dict and the observation row); each world keeps its own pymunk space (one
+filtered space for all would have to put every world at the same coordinates to stay bit-exact,
+and its broadphase then costs more than separate spaces: measured). Env i of the batch is the
+single env's step, so the trajectories are bit for bit those of the single env (tested), not
+equal within a tolerance.
 
 Seeding: ``reset(seed=s)`` seeds env i with ``s + i`` — what ``make_vec_env(seed=s)`` does for
 its env i — and a list of seeds gives each env its own. Later resets (autoreset) continue each
