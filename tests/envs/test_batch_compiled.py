@@ -51,7 +51,8 @@ VARIANTS = {"nominal": {}, "randomised": {"randomization": {"enabled": True}},
 @needs_core
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
-def test_compiled_batch_is_the_single_env_bit_for_bit(mode, variant):
+def test_compiled_batch_is_the_single_env_bit_for_bit(monkeypatch, mode, variant):
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
     over = {**VARIANTS[variant], "episode": {"duration_s": 1.2}}  # short episodes: ends and resets inside
     n, seed, steps = len(SCENARIOS), 5, 60
     venv = SonarFollowVectorEnv(n, overrides=over, autoreset_mode=mode)
@@ -100,6 +101,7 @@ def test_compiled_batch_is_the_single_env_bit_for_bit(mode, variant):
 
 @needs_core
 def test_compiled_batch_falls_back_per_env_and_refuses_bad_input(monkeypatch):
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
     """A sub-env whose world is on the Python reference steps itself inside the compiled call;
     wrong lengths, a bad observation buffer and a bad action row raise, naming the problem."""
     venv = SonarFollowVectorEnv(3)
@@ -175,7 +177,8 @@ def test_vector_infos_are_gymnasiums_add_info(mode):
 
 @needs_core
 @pytest.mark.parametrize("scenario", SCENARIOS)
-def test_single_env_compiled_step_is_its_reference(scenario):
+def test_single_env_compiled_step_is_its_reference(monkeypatch, scenario):
+    monkeypatch.setenv(core.CORE_ENV, "compiled")
     """SonarFollowEnv.step (the compiled step_envs on one env) against _step_reference: whole
     infos, observations, rewards and the env's state bit for bit, episode end included."""
     fast, ref = SonarFollowEnv(scenario=scenario, overrides={"episode": {"duration_s": 2.0}}), \
