@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import gymnasium as gym
@@ -10,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sonarfollow.contract import InputState, ObservationSpec
+from sonarfollow.envs import core
 from sonarfollow.envs.config import EnvConfig, load_env_config
 from sonarfollow.envs.world import World
 
@@ -124,8 +126,21 @@ class SonarFollowEnv(gym.Env):
         self._gap_scale = rw.gap_scale_m
         self._search_v, self._search_w = rw.search_speed_m_s, rw.search_max_yaw_rate_rad_s
         self._w = (rw.gap, rw.in_band, rw.bearing, rw.collision, rw.lost, rw.effort, rw.search)
+        self._d_safe, self._band = rw.safety_distance_m, rw.band_m
         self.world: World | None = None
         self._renderer = None
+        self._consts = self._compiled_step_consts()
+        self._obs1 = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
+
+    def _compiled_step_consts(self) -> tuple | None:
+        """What the compiled step (``_core.step_envs``, ``envs/_batch.c``) needs of this env's
+        configuration, or None: :meth:`_step_reference` steps it (the Python reference core,
+        or a CPython whose ``sum`` is not the plain one _batch.c transcribes)."""
+        if core.choice() != "compiled" or sys.version_info >= (3, 12):
+            return None
+        spec = self.inputs.spec
+        return (self._w, self._d_safe, self._band, self._gap_scale, self._half_cone, self._search_v, self._search_w,
+                spec.max_ticks, spec.history, spec.memory_periods, self.inputs._plan)
 
     # ------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -171,8 +186,23 @@ class SonarFollowEnv(gym.Env):
         dl, dr = a.tolist()
         if not (math.isfinite(dl) and math.isfinite(dr)):
             raise ValueError(f"action must be finite, got {[dl, dr]}")
-        dl = min(1.0, max(-1.0, dl))
-        dr = min(1.0, max(-1.0, dr))
+        return self.step_clipped(min(1.0, max(-1.0, dl)), min(1.0, max(-1.0, dr)))
+
+    def step_clipped(self, dl: float, dr: float):
+        """:meth:`step` of a duty pair already checked finite and clipped to [−1, 1] (Python
+        floats): in one compiled call (``_core.step_envs``, which falls back to
+        :meth:`_step_reference` for a world it cannot step) or in :meth:`_step_reference`."""
+        if self._consts is None:
+            return self._step_reference(dl, dr)
+        (reward, terminated, truncated, info), = core.compiled.step_envs([self], [[dl, dr]], [True], self._obs1,
+                                                                          self._consts)
+        return self._obs1[0].copy(), reward, terminated, truncated, info
+
+    def _step_reference(self, dl: float, dr: float):
+        """The step in Python: the readable reference of the compiled step (tests hold them
+        equal bit for bit); what a world on the Python core, or rendering, runs."""
+        if self.world is None:
+            raise RuntimeError("call reset() before step()")
         res = self.world.step_period(dl, dr)
         self.steps += 1
         self.inputs.push(res.ticks)
@@ -191,12 +221,12 @@ class SonarFollowEnv(gym.Env):
     # ------------------------------------------------------------------------------------------
     def _rewards(self, res, effort: float, gap: float, bearing: float, body_velocity) -> dict[str, float]:
         w_gap, w_band, w_bear, w_coll, w_lost, w_eff, w_search = self._w
-        err = abs(gap - self.cfg.reward.safety_distance_m)
+        err = abs(gap - self._d_safe)
         vis = res.leader_echo[0] or res.leader_echo[1]  # what the sensors returned, not geometry
         bearing = abs(bearing)
         return {
             "gap": w_gap * (1.0 - min(err / self._gap_scale, 1.0) if vis else 0.0),
-            "in_band": w_band * (1.0 if vis and err <= self.cfg.reward.band_m else 0.0),
+            "in_band": w_band * (1.0 if vis and err <= self._band else 0.0),
             "bearing": -w_bear * (min(bearing / self._half_cone, 1.0) if vis else 1.0),
             "collision": -w_coll * (1.0 if res.collided else 0.0),
             "lost": -w_lost * (0.0 if vis else 1.0),
@@ -204,11 +234,10 @@ class SonarFollowEnv(gym.Env):
             "search": 0.0 if vis else w_search * self._search_score(body_velocity),
         }
 
-    def _truth(self) -> tuple[float, float, tuple, tuple, tuple]:
-        """Gap, bearing, both poses and the follower's body velocity, each read from the world once."""
-        w = self.world
-        fpose, lpose = w.follower_pose(), w.leader_pose()
-        return (*w.gap_and_bearing(fpose, lpose), fpose, lpose, w.body_velocity())
+    def _truth(self) -> tuple[float, float, tuple, tuple, tuple, tuple]:
+        """Gap, bearing, both poses, the follower's body velocity and the leader's velocity,
+        each read from the world once (:meth:`World.truth`)."""
+        return self.world.truth()
 
     def _search_score(self, body_velocity: tuple[float, float, float]) -> float:
         """1 driving straight ahead at the search speed; 0 standing, at twice that speed, or
@@ -219,7 +248,7 @@ class SonarFollowEnv(gym.Env):
 
     def _info(self, res, rewards, truth) -> dict[str, Any]:
         w = self.world
-        gap, bearing, fpose, lpose, fvel = truth
+        gap, bearing, fpose, lpose, fvel, lvel = truth
         return {
             "rewards": rewards,
             "gap_m": gap,
@@ -233,7 +262,7 @@ class SonarFollowEnv(gym.Env):
             "energy_j": res.energy_j,
             "follower_pose": fpose,
             "leader_pose": lpose,
-            "leader_velocity": w.leader_velocity(),
+            "leader_velocity": lvel,
             "follower_velocity": fvel,
             "scenario": w.scenario.name,
             "t_s": w.t,

@@ -19,7 +19,8 @@ from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
 from sonarfollow.envs.robot import SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
-from sonarfollow.envs.sonar import FOLLOWER_CATEGORY, LEADER, NO_ECHO, SonarPair, faces_of_box, faces_of_polygon
+from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, faces_of_box,
+                                    faces_of_polygon)
 
 # pymunk's Body setters through their properties: the same call without the per-instance
 # __setattr__ hook pymunk's bodies add for type checkers (a Python frame per write)
@@ -47,6 +48,41 @@ def _chipmunk_accessors() -> tuple[int, ...] | None:
 
 
 _ACCESSORS = _chipmunk_accessors()
+
+
+def _chipmunk_loop_functions() -> tuple[int, ...] | None:
+    """Addresses of cpSpaceStep and the leader's accessors (cpBodyGetAngle, cpBodyGetPosition,
+    cpBodySetVelocity, cpBodySetAngularVelocity), then cpSpaceSegmentQueryFirst (the sonar's
+    shadow test), for the compiled period; None if this pymunk does not expose them."""
+    try:
+        from pymunk._chipmunk_cffi import ffi, lib
+
+        return tuple(int(ffi.cast("uintptr_t", ffi.addressof(lib, name))) for name in (
+            "cpSpaceStep", "cpBodyGetAngle", "cpBodyGetPosition", "cpBodySetVelocity", "cpBodySetAngularVelocity",
+            "cpSpaceSegmentQueryFirst"))
+    except (ImportError, AttributeError, TypeError):
+        return None
+
+
+_LOOP_FUNCTIONS = _chipmunk_loop_functions()
+
+
+def _compiled_leader(core, space: pymunk.Space, lead: pymunk.Body, scenario, h: float):
+    """The compiled substep loop (``_core.Leader``: the leader's drive, the follower's step and
+    cpSpaceStep in one call) for a world whose follower core is compiled and bound; None for
+    the Python reference (or a pymunk without cffi addresses), which steps in Python."""
+    if not hasattr(core, "bind") or _ACCESSORS is None or _LOOP_FUNCTIONS is None:
+        return None
+    from pymunk._chipmunk_cffi import ffi
+
+    from sonarfollow.envs.core import compiled
+
+    spec = scenario.compiled()
+    kind, params = spec if spec is not None else ("callback", ())
+    step, *accessors, _query = _LOOP_FUNCTIONS
+    addresses = (int(ffi.cast("uintptr_t", lead._body)), int(ffi.cast("uintptr_t", space._space)), step, *accessors)
+    return compiled.Leader(lead, space, addresses, h, LEADER_ACCEL_M_S2, kind, params, scenario.command,
+                           scenario.uses_pose)
 
 
 def _bind_body(core, body: pymunk.Body):
@@ -235,13 +271,54 @@ class World:
         for x, y, wdt, hgt in self.scenario.furniture:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
+        self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
+        self._capsule = rng.bit_generator.capsule  # the compiled period draws from it
+        self._set_loop_sonar()
+        self.scenario._on_change = self._recompile_scenario
+
+    _UNPICKLED = ("_step_body", "_loop", "_capsule")  # bound to this cpBody, cpSpace, bit generator: rebuilt
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k != "_step_body"}  # bound to this cpBody
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._step_body = _bind_body(self.robot.core, self.body)
+        self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
+        self._capsule = self.rng.bit_generator.capsule
+        self._set_loop_sonar()
+        self.scenario._on_change = self._recompile_scenario
+
+    def _recompile_scenario(self) -> None:
+        """A parameter of the scenario changed: a new compiled loop with its parameters now (the
+        state it runs on stays in the Python objects, so nothing else is lost)."""
+        if getattr(self, "_loop", None) is not None:
+            self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
+            self._set_loop_sonar()
+
+    def _set_loop_sonar(self) -> None:
+        """Give the compiled loop the sonar's part of the period (``Leader.set_sonar``): the
+        compiled Sonar, the mounts, the leader's size, the static faces (again after each
+        :meth:`add_room` / :meth:`add_box`), the shadow query and the signal model. Without a
+        compiled sonar the loop is dropped: the period runs in the Python reference."""
+        if getattr(self, "_loop", None) is None:
+            return
+        sonar = self.sonar
+        if sonar._compiled is None:
+            self._loop = None
+            return
+        from pymunk._chipmunk_cffi import ffi
+
+        sc, p = self.cfg.sonar, self.params
+        mounts = (*sonar.positions[0], sonar.yaws[0], *sonar.positions[1], sonar.yaws[1])
+        f = RAY_FILTER
+        self._loop.set_sonar(
+            sonar._compiled, int(ffi.cast("uintptr_t", self.body._body)), mounts, self._leader_half,
+            self.static_faces, _LOOP_FUNCTIONS[-1], (f.group, f.categories, f.mask),
+            (sc.dropout_prob, sc.dropout_edge_gain, sc.noise_edge_gain, sc.min_range_m, sc.echo_tick_us,
+             p.temperature_c, p.sonar_noise_std_m), sonar.max_ticks, sc.fire_together, self.substeps)
+        get_velocity, get_angle, get_angular_velocity = _ACCESSORS[:3]
+        self._loop.set_truth(self.nose_m, get_velocity, get_angular_velocity)
 
     # -- static geometry -----------------------------------------------------------------------
     def add_room(self, bounds: tuple[float, float, float, float]) -> None:
@@ -254,6 +331,7 @@ class World:
             seg.collision_type = OBSTACLE_TYPE
             self.space.add(seg)
         self.static_faces.extend(faces_of_polygon(corners, owner))
+        self._set_loop_sonar()
 
     def add_box(self, x: float, y: float, width: float, height: float) -> None:
         """An axis-aligned obstacle box centred at (x, y)."""
@@ -263,6 +341,7 @@ class World:
         box.collision_type = OBSTACLE_TYPE
         self.space.add(box)
         self.static_faces.extend(faces_of_polygon(corners, len(self.static_faces) + 1))
+        self._set_loop_sonar()
 
     def leader_faces(self) -> list[tuple]:
         x, y, th = self.leader_pose()
@@ -318,6 +397,19 @@ class World:
 
     def step_period(self, duty_l: float, duty_r: float) -> PeriodResult:
         duty_l, duty_r = float(duty_l), float(duty_r)
+        if self._loop is not None and not self._space_busy():  # the whole period in one compiled call
+            self._touched = self.contacts > 0  # the callbacks (from cpSpaceStep) set it on a new contact
+            va = self._leader_vel_angle
+            lo, hi = self._delay_range or (0.0, 0.0)
+            (t0, t1, w0, w1, e0, e1, visible, energy, dl, dr, self.t, self.leader_speed, va,
+             self._leader_w) = self._loop.period(
+                self.robot.core, self._capsule, lo, hi, self._delay_range is not None,
+                self.delay_substeps, duty_l, duty_r, self.duty[0], self.duty[1], self.t, self.leader_speed,
+                math.nan if va is None else va, self._leader_w)
+            self._leader_vel_angle = None if math.isnan(va) else va
+            self.duty = (dl, dr)
+            self.robot.held_as(dl, dr, self.h)  # what hold_fresh records: the pair the core holds now
+            return PeriodResult((t0, t1), self._touched or self.contacts > 0, energy, visible, (w0, w1), (e0, e1))
         sonar, space, body, lshape = self.sonar, self.space, self.body, self.leader_shape
         p = self.params
         noise = self.rng.standard_normal(2).tolist()
@@ -329,41 +421,56 @@ class World:
             delay = int(round(self.rng.uniform(lo, hi) / self.h)) if hi > 0 else 0
         delay = min(delay, half)
         self._touched = self.contacts > 0
-        energy = 0.0
         together = self.cfg.sonar.fire_together
         widths = [math.inf, math.inf]
         leader = [False, False]
         visible = False
-        h, held = self.h, False
-        hold, step_body = self.robot.hold_fresh, self._step_body
-        drive_leader, space_step = self._drive_leader, space.step
-        for k in range(self.substeps):
-            if k == 0 and together:
-                lf = self.leader_faces()
-                e = (sonar.cast(space, body, 0, lf, self.static_faces), sonar.cast(space, body, 1, lf, self.static_faces))
-                for i in (0, 1):
-                    pos = sonar.sensor_pose(body, i)[:2]
-                    widths[i], leader[i] = sonar.echo_width_us(e[i], noise[i], drop[i], p.temperature_c,
-                                                               p.sonar_noise_std_m, other=e[1 - i], own_pos=pos)
-                visible = e[0].sees_leader or e[1].sees_leader
-            elif not together and (k == 0 or k == half):
-                i = 0 if k == 0 else 1
+        # the sonar fires at substep 0 (and the right module at `half`), before that substep
+        if together:
+            lf = self.leader_faces()
+            e = (sonar.cast(space, body, 0, lf, self.static_faces), sonar.cast(space, body, 1, lf, self.static_faces))
+            for i in (0, 1):
+                pos = sonar.sensor_pose(body, i)[:2]
+                widths[i], leader[i] = sonar.echo_width_us(e[i], noise[i], drop[i], p.temperature_c,
+                                                           p.sonar_noise_std_m, other=e[1 - i], own_pos=pos)
+            visible = e[0].sees_leader or e[1].sees_leader
+            energy = self._substeps(0, self.substeps, delay, duty_l, duty_r, 0.0)
+        else:
+            energy = 0.0
+            for i, (k0, k1) in enumerate(((0, half), (half, self.substeps))):
                 e = sonar.cast(space, body, i, self.leader_faces(), self.static_faces)
                 widths[i], leader[i] = sonar.echo_width_us(e, noise[i], drop[i], p.temperature_c, p.sonar_noise_std_m)
                 visible = visible or e.sees_leader
-            if k == delay or not held:
+                energy = self._substeps(k0, k1, delay, duty_l, duty_r, energy)
+        ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
+        echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
+        return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)
+
+    def _substeps(self, k0: int, k1: int, delay: int, duty_l: float, duty_r: float, energy: float) -> float:
+        """Substeps k0..k1-1 of :meth:`step_period` (the duties become the motors' at substep
+        ``delay``), adding each step's energy to ``energy`` in turn
+        (the Python reference of ``_core.Leader.run`` and of the substeps in ``Leader.period``)."""
+        h = self.h
+        hold, step_body = self.robot.hold_fresh, self._step_body
+        drive_leader, space_step = self._drive_leader, self.space.step
+        for k in range(k0, k1):
+            if k == delay or k == 0:  # k == 0: the period's first substep holds the current pair
                 if k == delay:
                     self.duty = (duty_l, duty_r)
                 hold(self.duty[0], self.duty[1], h)
-                held = True
             # the follower's physics step (step_physics's, with the sonar between: the env's hot path)
             energy += step_body()
             drive_leader()
             space_step(h)
             self.t += h
-        ticks = (sonar.width_to_ticks(widths[0]), sonar.width_to_ticks(widths[1]))
-        echo = (leader[0] and ticks[0] != NO_ECHO, leader[1] and ticks[1] != NO_ECHO)
-        return PeriodResult(ticks, self._touched or self.contacts > 0, energy, visible, (widths[0], widths[1]), echo)
+        return energy
+
+    def _space_busy(self) -> bool:
+        """pymunk has work queued that only its Python ``Space.step`` does (bodies to check,
+        adds, removals or post-step callbacks): the compiled loop, which calls cpSpaceStep
+        alone, steps this one through the Python reference."""
+        sp = self.space
+        return bool(sp._bodies_to_check or sp._add_later or sp._remove_later or sp._post_step_callbacks)
 
     def place_leader(self, x: float, y: float, theta: float = 0.0) -> None:
         """Move the leader (tests and tools); the spatial index follows at once."""
@@ -394,6 +501,15 @@ class World:
         v = abs(c * dy - s * dx) - self._leader_half[1]
         gap = math.hypot(max(u, 0.0), max(v, 0.0)) if u > 0.0 or v > 0.0 else max(u, v)
         return gap, math.remainder(math.atan2(-dy, -dx) - fth, 2 * math.pi)
+
+    def truth(self) -> tuple[float, float, tuple, tuple, tuple, tuple]:
+        """The ground truth the env reads each step, each body read once: gap, bearing, both
+        poses, the follower's body-frame velocity and the leader's world-frame velocity. One
+        compiled call (``Leader.truth``) or these methods (its Python reference)."""
+        if self._loop is not None:
+            return self._loop.truth()
+        fpose, lpose = self.follower_pose(), self.leader_pose()
+        return (*self.gap_and_bearing(fpose, lpose), fpose, lpose, self.body_velocity(), self.leader_velocity())
 
     def gap_m(self) -> float:
         return self.gap_and_bearing()[0]
