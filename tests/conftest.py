@@ -1,3 +1,5 @@
+import signal
+
 import numpy as np
 import pytest
 
@@ -5,6 +7,12 @@ import sonarfollow  # noqa: F401  (registers the env)
 from sonarfollow.envs.config import load_env_config
 
 QUIET_SONAR = {"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0}}
+
+# A suite started in the background of a non-interactive shell (`pytest &`, `nohup`) inherits
+# SIGINT ignored, and so does every command it starts: Python then never raises KeyboardInterrupt
+# there, and the Ctrl-C tests (test_hygiene, test_telemetry) wait on a process that cannot hear
+# them. The suite and its children get what a terminal gives them.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True)
