@@ -115,9 +115,10 @@ def _echo_bits(e) -> bytes:
 
 @needs_core
 @pytest.mark.parametrize("scenario", ["cruise", "room_patrol", "room_clutter"])
-def test_compiled_sonar_is_the_python_reference_bit_for_bit(scenario):
+def test_compiled_sonar_is_the_python_reference_bit_for_bit(scenario, monkeypatch):
     """Random follower and leader poses (in rooms: walls, furniture, shadowing), randomised beams
     and mirror limits: the compiled cast equals cast_from, and face and corner returns alike."""
+    monkeypatch.setenv(core.CORE_ENV, "compiled")  # the worlds get their compiled sonar whatever the suite runs on
     rng = np.random.default_rng(len(scenario))
     cfg = load_env_config(overrides={"randomization": {"enabled": True}})
     hits = 0
