@@ -42,7 +42,8 @@ STAGE_SOURCES = {
     "baseline": [*WORLD, *EVALUATION, "agents/s_path.py", "configs/agents"],
     "oracle": [*WORLD, *EVALUATION, "agents/s_path.py", "agents/oracle.py", "configs/agents"],
     "train": [*WORLD, *EVALUATION, "agents/train.py", "agents/asymmetric.py", "agents/ppo.py", "agents/s_path.py",
-              "configs/agents", "export/actor.py"],
+              "configs/agents", "export/actor.py",
+              "configs/train/ppo.yaml"],  # the base every partial training config is merged over
     "evaluate": [*WORLD, *EVALUATION, "agents/ppo.py", "export/actor.py"],
     "export": [*WORLD, "export"],
     "int8": [*WORLD, *EVALUATION, "export", "agents/int8.py", "agents/telemetry.py", "firmware/sonarfollow/src/sf_mlp.c",
@@ -236,7 +237,9 @@ class Pipeline:
 
         def every_seed():
             """The suite for every training seed's model, float and int8 (the chosen one's
-            figures are the evaluate and int8 stages')."""
+            figures are the evaluate and int8 stages'). The other seeds are not exported: their
+            int8 model is the export's own quantisation (``quantize_model``) held in memory, the
+            model a header of theirs would hold."""
             chosen = self.state["train"]["result"]["chosen_seed"]
             out = {str(chosen): {"float": self.state["evaluate"]["result"]["overall"],
                                  "int8": self.state["int8"]["result"]["overall"]}}

@@ -103,24 +103,30 @@ _worker: dict = {}
 
 
 def _worker_init(num_envs: int, barrier) -> None:
-    _worker["venv"] = SonarFollowVectorEnv(num_envs)
+    _worker["num_envs"] = num_envs  # the envs are built in the first block: an error there reaches the caller
     _worker["barrier"] = barrier
 
 
 def _worker_block(args: tuple[int, int]) -> tuple[float, float, int]:
     """One timed block in a worker: (start, end, env steps); starts when every worker is ready."""
     steps, seed = args
+    if "venv" not in _worker:
+        _worker["venv"] = SonarFollowVectorEnv(_worker["num_envs"])
     venv = _worker["venv"]
     n = venv.num_envs
     calls = max(1, steps // n)
     space = venv.single_action_space
     actions = np.random.default_rng(seed).uniform(space.low, space.high, (calls, n, *space.shape)).astype(space.dtype)
     venv.reset(seed=seed)
-    _worker["barrier"].wait()
+    _worker["barrier"].wait(timeout=BARRIER_TIMEOUT_S)  # a worker that died breaks it for the other
     t0 = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process of the machine
     for a in actions:
         venv.step_each(a)
     return t0, time.perf_counter(), calls * n
+
+
+BARRIER_TIMEOUT_S = 120.0
+"""How long a worker waits for the others at the start of a timed block."""
 
 
 class ProcessBatches:

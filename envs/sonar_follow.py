@@ -170,7 +170,8 @@ class SonarFollowEnv(gym.Env):
     def set_nominal_prob(self, p: float) -> None:
         """From the next reset on, the share of randomised episodes run in the nominal world
         (``randomization.nominal_prob``; training's curriculum moves it). The episode under way
-        keeps its world."""
+        keeps its world. The only change to a built env's configuration there is: the rest of
+        ``cfg`` (rewards, observation, timing) is read once, when the env is made."""
         p = float(p)
         if not 0.0 <= p <= 1.0:
             raise ValueError(f"nominal_prob must be within [0, 1], got {p}")

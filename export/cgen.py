@@ -304,7 +304,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         " * of 4/2/1 interleaved by input), per row a record: the bias (first layer:",
         " * -32768 * sum(w + 128) folded in if 32-bit; 3 bytes in 24-bit layers, 4 in a 32-bit one),",
         " * then shift and multiplier (a 24-bit ReLU layer: one shift code); a row saturated for every input",
-        " * stored as that constant (weights 0, shift 0);",
+        " * stored as that constant (weights 0; its record shift 1, bias 2b);",
         " * uint8 activations,",
         " * rounding-shift requantisation; inputs int16 (the contract's features), output PWM.",
         f" * flash (model data): {model_bytes(q)} B; SRAM (inference buffers): {q.sram_bytes()} B */",

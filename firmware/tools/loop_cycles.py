@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             agent.close()
         tel = agent.telemetry
         loop = np.array([t.infer_cycles for t in tel])
+        following = np.array([t.infer_cycles for t in tel if t.mode == 0])  # as FirmwareAgent.episode_stats counts
         state, xs, prev = InputState(q.inputs), [], (0, 0)
         for t in tel:  # the inputs the firmware computed, rebuilt as it does
             state.push(t.ticks)
@@ -60,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
             prev = t.pwm
         x = np.array(xs)
         ok = (forward_int(q, x) == np.array([t.pwm for t in tel])).all(axis=1)
-        print(f"in the loop (interrupts included): median {np.median(loop):.0f} cycles per inference over {len(loop)}")
+        print(f"in the loop (interrupts included): median {np.median(following):.0f} cycles per inference over the "
+              f"{len(following)} periods following the leader ({np.median(loop):.0f} over all {len(loop)})")
         print(f"inputs rebuilt from the telemetry reproduce the logged PWM in {ok.sum()} of {len(ok)} periods")
         bench = run_elf(build_bench(q, x[ok], out / "bench", header=header.read_text()), int(ok.sum()))
         print(f"the same inputs on the bench (no interrupts): median {np.median(bench.cycles):.0f}, "
