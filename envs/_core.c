@@ -363,15 +363,7 @@ static PyObject *Core_step_body(Core *self, PyObject *Py_UNUSED(ignored)) {
         return NULL;
     }
     if (need_held(self)) return NULL;
-    void *b = self->cp_body;
-    Vect v = self->get_velocity(b);
-    double ang = self->get_angle(b), w = self->get_angular_velocity(b);
-    double fx, fy, tq;
-    double e = step_world(self, v.x, v.y, ang, w, &fx, &fy, &tq);
-    Vect f = {fx, fy};
-    self->set_force(b, f);
-    self->set_torque(b, tq);
-    return PyFloat_FromDouble(e);
+    return PyFloat_FromDouble(sf_core_step_body((PyObject *)self));
 }
 
 /* For _period.c: the world's substep loop holds and steps the core without a Python frame. */

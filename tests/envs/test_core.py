@@ -20,13 +20,15 @@ needs_core = pytest.mark.skipif(core.compiled is None and os.environ.get(core.CO
 
 
 def _bits(values) -> bytes:
-    """The exact IEEE bits of a nested tuple of floats (0.0 and -0.0 differ)."""
+    """The exact IEEE bits of a nested tuple of floats and bools (0.0 and -0.0 differ; None as 7.0)."""
     flat = []
 
     def walk(v):
         if isinstance(v, (tuple, list)):
             for x in v:
                 walk(x)
+        elif v is None:
+            flat.append(7.0)
         else:
             flat.append(float(v))
 

@@ -5,9 +5,7 @@ in every scenario and world variant; the transcribed math functions against CPyt
 errors."""
 
 import math
-import os
 import pickle
-import struct
 
 import numpy as np
 import pytest
@@ -17,27 +15,7 @@ from sonarfollow.envs import core
 from sonarfollow.envs.config import SCENARIOS, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.envs.world import World
-
-needs_core = pytest.mark.skipif(core.compiled is None and os.environ.get(core.CORE_ENV) != "compiled",  # make test
-                                reason=f"the compiled core sonarfollow.envs._core is {core.ERROR} "
-                                       "(make core builds it)")
-
-
-def _bits(values) -> bytes:
-    """The exact IEEE bits of a nested tuple of floats and bools (0.0 and -0.0 differ)."""
-    flat = []
-
-    def walk(v):
-        if isinstance(v, (tuple, list)):
-            for x in v:
-                walk(x)
-        elif v is None:
-            flat.append(7.0)
-        else:
-            flat.append(float(v))
-
-    walk(values)
-    return struct.pack(f"<{len(flat)}d", *flat)
+from tests.envs.test_core import _bits, needs_core
 
 
 def _period_bits(r) -> bytes:
