@@ -447,16 +447,9 @@ static struct PyModuleDef coremodule = {PyModuleDef_HEAD_INIT, "_core",
                                         "The follower's physics step, compiled (see envs/_core.c).", -1, NULL};
 
 PyMODINIT_FUNC PyInit__core(void) {
-    if (PyType_Ready(&CoreType) < 0) return NULL;
     PyObject *m = PyModule_Create(&coremodule);
     if (m == NULL) return NULL;
-    Py_INCREF(&CoreType);
-    if (PyModule_AddObject(m, "Core", (PyObject *)&CoreType) < 0) {
-        Py_DECREF(&CoreType);
-        Py_DECREF(m);
-        return NULL;
-    }
-    if (sf_sonar_add(m) < 0 || sf_leader_add(m) < 0 || sf_batch_add(m) < 0) {
+    if (PyModule_AddType(m, &CoreType) < 0 || sf_sonar_add(m) < 0 || sf_leader_add(m) < 0 || sf_batch_add(m) < 0) {
         Py_DECREF(m);
         return NULL;
     }

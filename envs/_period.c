@@ -920,11 +920,5 @@ static PyMethodDef module_functions[] = {
 
 int sf_leader_add(PyObject *m) {
     if (PyModule_AddFunctions(m, module_functions) < 0) return -1;
-    if (PyType_Ready(&LeaderType) < 0) return -1;
-    Py_INCREF(&LeaderType);
-    if (PyModule_AddObject(m, "Leader", (PyObject *)&LeaderType) < 0) {
-        Py_DECREF(&LeaderType);
-        return -1;
-    }
-    return 0;
+    return PyModule_AddType(m, &LeaderType); /* readies the type and adds it as "Leader" */
 }

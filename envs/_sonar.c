@@ -616,11 +616,5 @@ int sf_sonar_check(PyObject *o) {
 }
 
 int sf_sonar_add(PyObject *m) {
-    if (PyType_Ready(&SonarType) < 0) return -1;
-    Py_INCREF(&SonarType);
-    if (PyModule_AddObject(m, "Sonar", (PyObject *)&SonarType) < 0) {
-        Py_DECREF(&SonarType);
-        return -1;
-    }
-    return 0;
+    return PyModule_AddType(m, &SonarType); /* readies the type and adds it as "Sonar" */
 }

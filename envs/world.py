@@ -271,10 +271,7 @@ class World:
         for x, y, wdt, hgt in self.scenario.furniture:
             self.add_box(x, y, wdt, hgt)
         space.on_collision(FOLLOWER_TYPE, None, begin=self._on_begin, separate=self._on_separate)
-        self._loop = _compiled_leader(self.robot.core, space, lead, self.scenario, self.h)
-        self._capsule = rng.bit_generator.capsule  # the compiled period draws from it
-        self._set_loop_sonar()
-        self.scenario._on_change = self._recompile_scenario
+        self._bind_loop()
 
     _UNPICKLED = ("_step_body", "_loop", "_capsule")  # bound to this cpBody, cpSpace, bit generator: rebuilt
 
@@ -284,8 +281,13 @@ class World:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._step_body = _bind_body(self.robot.core, self.body)
+        self._bind_loop()
+
+    def _bind_loop(self) -> None:
+        """The compiled period bound to this world's cpSpace, leader and bit generator (made
+        with the world and again on unpickling; None for the Python reference)."""
         self._loop = _compiled_leader(self.robot.core, self.space, self.leader, self.scenario, self.h)
-        self._capsule = self.rng.bit_generator.capsule
+        self._capsule = self.rng.bit_generator.capsule  # the compiled period draws from it
         self._set_loop_sonar()
         self.scenario._on_change = self._recompile_scenario
 
