@@ -6,10 +6,12 @@ evaluation on the suite's scenarios with validation seeds and best-model keeping
 checkpoints) and the run folder ``runs/{env}__{config}__{seed}__{time}/``::
 
     config.yaml        the training config as run (plus the env config it resolved to)
-    meta.json          commit, seed, timings, steps done, best score
+    meta.json          commit, seed, timings, steps done, the kept model's step and score
     tb/                TensorBoard logs
     checkpoints/       latest.zip + state.json, written atomically every interval
-    best_model.zip     best on the fast evaluation subset
+    candidates/        the periodic evaluation's best few (``eval.finalists``), re-run at the end
+    best_model.zip     the kept model: the finalist best on fresh validation seeds (or the best
+                       of the periodic evaluation alone when ``eval.finalists`` is 1)
     final_model.zip
     report.md          full suite: the policy next to the S-path controller
 """
@@ -34,7 +36,7 @@ from tqdm import tqdm
 
 from sonarfollow.agents.children import EnvInChild
 from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
-from sonarfollow.agents.evaluate import (VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
+from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
                                          summarise, write_results)
 from sonarfollow.envs import ENV_ID
 from sonarfollow.config import CONFIG_DIR, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
@@ -94,8 +96,14 @@ class BCConfig(StrictModel):
 
 class EvalConfig(StrictModel):
     interval_steps: int = Field(ge=1)
-    seeds: int = Field(ge=1)
+    seeds: int = Field(ge=1, le=50)
     final_seeds: int = Field(ge=1)
+    finalists: int = Field(default=1, ge=1)
+    """The periodic evaluation's best this many models are kept and, at the end, run again on
+    ``finalist_seeds`` fresh validation seeds per scenario in the nominal world and randomised;
+    the best of them by the mean :func:`score` of the two is the kept model (1: the periodic
+    evaluation's best, its pick biased upwards by the noise of its few episodes)."""
+    finalist_seeds: int = Field(default=20, ge=1, le=50)
 
 
 class TrainConfig(StrictModel):
@@ -219,7 +227,7 @@ def clean_partial_writes(run_dir: Path) -> list[Path]:
     """Remove what a kill in the middle of an atomic save leaves (``*.tmp.zip``, ``*.tmp``)
     from a run folder and its checkpoints; the files they were to replace are intact."""
     gone = []
-    for folder in (run_dir, run_dir / "checkpoints"):
+    for folder in (run_dir, run_dir / "checkpoints", run_dir / "candidates"):
         for p in [*folder.glob("*.tmp.zip"), *folder.glob("*.tmp")]:
             if p.is_file():
                 p.unlink()
@@ -380,6 +388,8 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
                 state["best_score"] = sc
                 state["best_step"] = self.num_timesteps
                 _atomic_save(self.model, run_dir / "best_model.zip")
+            if cfg.eval.finalists > 1:
+                _keep_candidate(self.model, run_dir, state, cfg.eval.finalists, self.num_timesteps, sc)
             self.bar.set_postfix(score=f"{sc:.3f}", best=f"{state['best_score']:.3f}", rms=f"{s['rms_gap_m']:.3f}")
             if on_eval is not None:  # may raise (a sweep's pruning): it propagates out of train()
                 on_eval(self.num_timesteps, sc)
@@ -409,14 +419,72 @@ def _abort_workers(venv) -> None:
         venv.closed = True  # close() then does nothing more
 
 
-def run_suite_with(agent, env_cfg: EnvConfig, seeds: int):
+def run_suite_with(agent, env_cfg: EnvConfig, seeds: int, base: int = VALIDATION_SEED_BASE):
     """The suite's scenarios on validation seeds for an in-memory agent (serial: it runs inside
     the training loop)."""
     from sonarfollow.agents.evaluate import run_episode, suite
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     env = SonarFollowEnv(env_cfg)
-    return [run_episode(agent, env, sc, sd) for sc, sd in suite(env_cfg, seeds, VALIDATION_SEED_BASE)]
+    return [run_episode(agent, env, sc, sd) for sc, sd in suite(env_cfg, seeds, base)]
+
+
+# -- the kept model --------------------------------------------------------------------------------
+def _candidate(run_dir: Path, step: int) -> Path:
+    return run_dir / "candidates" / f"step_{step}.zip"
+
+
+def _keep_candidate(model, run_dir: Path, state: dict, k: int, step: int, sc: float) -> None:
+    """Keep the model if its periodic score is among the ``k`` best so far (ties: the earlier
+    stays); the one it displaces is deleted. ``state["candidates"]``: [step, score], best first."""
+    cands = state.setdefault("candidates", [])
+    if len(cands) >= k and sc <= cands[-1][1]:
+        return
+    _candidate(run_dir, step).parent.mkdir(exist_ok=True)
+    _atomic_save(model, _candidate(run_dir, step))
+    cands.append([step, sc])
+    cands.sort(key=lambda c: -c[1])
+    for old, _ in cands[k:]:
+        _candidate(run_dir, old).unlink(missing_ok=True)
+    del cands[k:]
+
+
+def choose_finalist(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict) -> dict | None:
+    """Run the kept candidates again on ``eval.finalist_seeds`` fresh validation seeds per
+    scenario (``FINALIST_SEED_BASE``: apart from the periodic evaluation's and ``compare``'s), in
+    the nominal world and fully randomised, and make the best by the mean of the two scores the
+    run's ``best_model.zip``. A periodic score is the best of ~20 noisy ones; a fresh one is not.
+    Returns what ``meta.json`` records (None with fewer than two candidates)."""
+    from sonarfollow.agents.ppo import PolicyAgent
+    from sonarfollow.envs.robustness import nominal_config, robust_config
+    from sonarfollow.export.actor import load_actor
+
+    cands = state.get("candidates", [])
+    kept = {_candidate(run_dir, step) for step, _ in cands}
+    for p in (run_dir / "candidates").glob("*.zip"):  # saved after the checkpoint a resume started from
+        if p not in kept:
+            p.unlink()
+    if cfg.eval.finalists < 2 or len(cands) < 2:
+        return None
+    nominal = nominal_config(env_cfg)
+    worlds = {"nominal": nominal, "randomised": robust_config(nominal)}
+    rows = []
+    for step, periodic in tqdm(cands, desc="finalists", leave=False):
+        agent = PolicyAgent(load_actor(_candidate(run_dir, step)))
+        row = {"step": step, "periodic_score": periodic}
+        for world, wcfg in worlds.items():
+            row[world] = score(summarise(run_suite_with(agent, wcfg, cfg.eval.finalist_seeds, FINALIST_SEED_BASE),
+                                         bootstrap=0))
+        row["score"] = (row["nominal"] + row["randomised"]) / 2
+        rows.append(row)
+    best = max(rows, key=lambda r: r["score"])  # ties: the better periodic score (listed first)
+    tmp = run_dir / "best_model.zip.tmp"
+    tmp.write_bytes(_candidate(run_dir, best["step"]).read_bytes())
+    os.replace(tmp, run_dir / "best_model.zip")
+    print(f"finalists ({cfg.eval.finalist_seeds} validation seeds x {len(nominal.episode.scenarios)} scenarios, "
+          f"nominal and randomised): " + ", ".join(f"step {r['step']} {r['score']:.3f}" for r in rows)
+          + f"; kept step {best['step']}")
+    return {"seeds": cfg.eval.finalist_seeds, "chosen_step": best["step"], "score": best["score"], "candidates": rows}
 
 
 # -- the command -----------------------------------------------------------------------------------
@@ -528,8 +596,11 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         if cb is not None and hasattr(cb, "bar"):
             cb.bar.close()  # SB3 calls _on_training_end only when learn() returns
         venv.close()
+    finalists = choose_finalist(run_dir, cfg, env_cfg, state)
     meta.update(steps=model.num_timesteps, best_score=state.get("best_score"), best_step=state.get("best_step"),
                 curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start)
+    if finalists is not None:  # the fresh score: the better one to compare seeds by
+        meta.update(finalists=finalists, best_step=finalists["chosen_step"], best_score=finalists["score"])
     _atomic_json(meta, run_dir / "meta.json")
     if final_eval:
         report(run_dir, env_cfg, cfg.eval.final_seeds, workers)

@@ -2,7 +2,7 @@
 
 ``robust_config(cfg)`` is ``cfg`` with the randomisation of ``configs/env/randomized.yaml``
 switched on (its ranges replace ``cfg``'s); every episode then draws its own robot, drive,
-floor and sensors from the episode seed. The suite runs it on ``ROBUSTNESS_SEED_BASE`` seeds,
+floor and sensors from the episode seed (``nominal_prob`` is 0 whatever ``cfg`` says). The suite runs it on ``ROBUSTNESS_SEED_BASE`` seeds,
 apart from training (< 900,000), the nominal suite (1,000,000+) and validation (2,000,000+).
 """
 
@@ -22,6 +22,7 @@ def robust_config(cfg: EnvConfig, path: str | Path = RANDOMIZED_ENV_CONFIG) -> E
     merged = cfg.randomization.model_dump(mode="json")
     merged["ranges"].update(section.get("ranges", {}))
     merged["enabled"] = True
+    merged["nominal_prob"] = 0.0  # a training mix's nominal share is not the robustness world's
     return cfg.model_copy(update={"randomization": validate(RandomizationConfig, merged, str(path))})
 
 

@@ -36,4 +36,6 @@ eval:
   interval_steps: 100000     # fast subset of the suite every this many steps; best model kept
   seeds: 6                   # per scenario, on validation seeds (apart from training and the suite): 54 episodes
   final_seeds: 20            # the full suite at the end (180 episodes)
+  finalists: 4               # the 4 best by that score run again at the end on 20 fresh validation seeds
+  finalist_seeds: 20         # per scenario, nominal and randomised (360 episodes each): the best is kept
 checkpoint_interval_steps: 100000

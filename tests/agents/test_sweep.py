@@ -25,7 +25,7 @@ TINY_TRIAL = {  # ~1-2 s of training per trial
     "ppo": {"n_steps": 256, "batch_size": 128, "n_epochs": 2},
     "behaviour_cloning": {"enabled": True, "episodes": 2, "epochs": 3, "dagger_iterations": 0,
                           "critic_warmup_steps": 0},
-    "eval": {"interval_steps": 256, "seeds": 1, "final_seeds": 1},
+    "eval": {"interval_steps": 256, "seeds": 1, "final_seeds": 1, "finalist_seeds": 1},
     "checkpoint_interval_steps": 512,
 }
 pytestmark = pytest.mark.filterwarnings("ignore::optuna.exceptions.ExperimentalWarning")

@@ -15,7 +15,7 @@ TINY = {
     "total_timesteps": 1024, "n_envs": 2, "checkpoint_interval_steps": 512,
     "ppo": {"n_steps": 256, "batch_size": 128, "n_epochs": 1},
     "behaviour_cloning": {"episodes": 2, "epochs": 2, "dagger_iterations": 1, "critic_warmup_steps": 256},
-    "eval": {"interval_steps": 512, "seeds": 1, "final_seeds": 1},
+    "eval": {"interval_steps": 512, "seeds": 1, "final_seeds": 1, "finalists": 2, "finalist_seeds": 1},
 }
 
 
@@ -40,6 +40,59 @@ def test_smoke_run_produces_a_model_that_loads_and_acts(tmp_path, short_env):
     assert actor.activation == "relu"
     meta = json.loads((run / "meta.json").read_text())
     assert meta["steps"] >= 1024 and meta["curve"]
+
+
+class _Saves:
+    """A model as _keep_candidate sees it: save(path) writes its name."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def save(self, path):
+        path.write_text(self.name)
+
+
+def test_the_periodic_evaluations_best_few_are_kept_as_candidates(tmp_path):
+    state: dict = {}
+    for step, sc in [(0, 0.1), (1, 0.5), (2, 0.3), (3, 0.3), (4, 0.05), (5, 0.6)]:
+        tr._keep_candidate(_Saves(f"m{step}"), tmp_path, state, 3, step, sc)
+    assert state["candidates"] == [[5, 0.6], [1, 0.5], [2, 0.3]]  # the tie: the earlier stays
+    assert sorted(p.name for p in (tmp_path / "candidates").iterdir()) == ["step_1.zip", "step_2.zip", "step_5.zip"]
+    assert (tmp_path / "candidates" / "step_5.zip").read_text() == "m5"
+
+
+def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path, short_env, monkeypatch):
+    real = tr.run_suite_with
+    calls = []
+
+    def spy(agent, env_cfg, seeds, base=tr.VALIDATION_SEED_BASE):
+        calls.append((base, seeds, env_cfg.randomization.enabled, env_cfg.randomization.nominal_prob))
+        return real(agent, env_cfg, seeds, base)
+
+    monkeypatch.setattr(tr, "run_suite_with", spy)
+    run = tr.train(overrides={**TINY, "env_config": short_env, "eval": {**TINY["eval"], "interval_steps": 256}},
+                   runs_dir=tmp_path / "runs", final_eval=False)
+    meta = json.loads((run / "meta.json").read_text())
+    fin = meta["finalists"]
+    assert fin["seeds"] == 1 and len(fin["candidates"]) == 2
+    best = max(fin["candidates"], key=lambda r: r["score"])
+    assert meta["best_step"] == fin["chosen_step"] == best["step"] and meta["best_score"] == best["score"]
+    assert best["score"] == (best["nominal"] + best["randomised"]) / 2
+    assert (run / "best_model.zip").read_bytes() == (run / "candidates" / f"step_{best['step']}.zip").read_bytes()
+    assert len(list((run / "candidates").iterdir())) == 2
+    finals = [c for c in calls if c[0] == tr.FINALIST_SEED_BASE]
+    assert len(finals) == 4 and {c[1] for c in finals} == {1}  # 2 candidates x (nominal, randomised), 1 seed
+    assert {c[2] for c in finals} == {False, True}
+    assert all(c[3] == 0.0 for c in finals if c[2])  # fully randomised, not the training mix
+    assert all(c[0] == tr.VALIDATION_SEED_BASE for c in calls if c not in finals)  # periodic: its own seeds
+    # the fresh scores decide, not the periodic ones: the second candidate made the better
+    fresh = iter([0.0, 0.0, 1.0, 1.0])
+    monkeypatch.setattr(tr, "score", lambda summary: next(fresh))
+    state = json.loads((run / "checkpoints" / "state.json").read_text())
+    (first, _), (second, _) = state["candidates"]
+    assert tr.choose_finalist(run, *tr.load_configs(None, {**TINY, "env_config": short_env}), state)["chosen_step"] == second
+    assert (run / "best_model.zip").read_bytes() == (run / "candidates" / f"step_{second}.zip").read_bytes()
+    assert (run / "best_model.zip").read_bytes() != (run / "candidates" / f"step_{first}.zip").read_bytes()
 
 
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):

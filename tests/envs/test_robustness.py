@@ -16,6 +16,8 @@ def test_robust_config_turns_randomisation_on_with_the_documented_ranges():
     cfg = _short()
     rob = robust_config(cfg)
     assert not cfg.randomization.enabled and rob.randomization.enabled
+    mix = cfg.model_copy(update={"randomization": cfg.randomization.model_copy(update={"nominal_prob": 0.25})})
+    assert robust_config(mix).randomization.nominal_prob == 0.0  # a training mix's nominal share stays out
     assert rob.randomization.ranges.battery_v == (10.5, 12.6)
     assert rob.episode == cfg.episode and rob.robot == cfg.robot
     a, b = (draw_randomization(rob, np.random.default_rng(s)) for s in (ROBUSTNESS_SEED_BASE, ROBUSTNESS_SEED_BASE + 1))
