@@ -46,7 +46,7 @@ STAGE_SOURCES = {
               "configs/train/ppo.yaml"],  # the base every partial training config is merged over
     "evaluate": [*WORLD, *EVALUATION, "agents/ppo.py", "export/actor.py"],
     "export": [*WORLD, "export"],
-    "int8": [*WORLD, *EVALUATION, "export", "agents/int8.py", "agents/telemetry.py", "firmware/sonarfollow/src/sf_mlp.c",
+    "int8": [*WORLD, *EVALUATION, "export", "agents/int8.py", "firmware/sonarfollow/src/sf_mlp.c",
              "firmware/sonarfollow/src/sf_mlp.h"],
     "firmware": ["contract.py", "firmware/sonarfollow", "firmware/Makefile", "firmware/arduino.mk"],
     "loop": [*WORLD, *EVALUATION, "agents/firmware_agent.py", "firmware/sim/harness.c"],
@@ -228,7 +228,7 @@ class Pipeline:
         def exported():
             """The model the export stage wrote, read back from its header (what is flashed), not
             quantised again."""
-            from sonarfollow.agents.telemetry import load_header_model
+            from sonarfollow.export.cgen import load_header_model
 
             return {"kernel": "c", "quant_model": load_header_model(export_dir / "sf_policy_data.h")}
 

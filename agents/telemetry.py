@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from sonarfollow.agents.firmware_agent import FirmwareError, Telemetry
-from sonarfollow.contract import ROOT, Feature, InputState, NO_ECHO, ObservationSpec, PWM_MAX
+from sonarfollow.contract import ROOT, InputState, NO_ECHO, ObservationSpec, PWM_MAX
+from sonarfollow.export.cgen import load_header_model, model_crc32
 
 FIELDS = ["seq", "ticks_l", "ticks_r", "status_l", "status_r", "pwm_l", "pwm_r", "mode", "infer_cycles",
           "step_cycles"]
@@ -38,7 +39,8 @@ SHIPPED_EXPORT = ROOT / "firmware" / "sonarfollow" / "src" / "generated"
 
 
 class TelemetryError(ValueError):
-    """A log, a boot line or an export that cannot be read as what it claims to be."""
+    """A log or a boot line that cannot be read as what it claims to be (a header that cannot:
+    :class:`sonarfollow.export.cgen.HeaderError`)."""
 
 
 def parse_boot(line: str) -> dict[str, str]:
@@ -169,69 +171,7 @@ def monitor(port: str, log_path: str | Path | None = None, baud: int = 250_000, 
     return {"log": path, "counts": counts, "ended": ended}
 
 
-# -- the exported model, read back from its header ----------------------------------------------
-def _c_array(text: str, name: str) -> np.ndarray:
-    m = re.search(rf"\b{name}\[[^\]]*\](?:\[[^\]]*\])? SF_PROGMEM = \{{(.*?)\}};", text, re.S)
-    if not m:
-        raise TelemetryError(f"policy header has no array {name}")
-    return np.array([int(v) for v in re.findall(r"-?\d+", m.group(1))], dtype=np.int64)
-
-
-def _c_define(text: str, name: str) -> str:
-    m = re.search(rf"#define {name} (.+?)(?:\s*/\*.*)?$", text, re.M)
-    if not m:
-        raise TelemetryError(f"policy header has no #define {name}")
-    return m.group(1).strip()
-
-
-def load_header_model(header: str | Path):
-    """The QuantModel the firmware holds, read back from an exported ``sf_policy_data.h``:
-    weights and row records undone from the kernel's flash layout (``export/cgen.py``), the
-    observation from its ``SF_OBS_FEATURES``. Checked: the header's own CRC-32 and observation
-    signature must come out of what was read."""
-    from sonarfollow.export.cgen import model_crc32, rows_from_records, weights_from_kernel
-    from sonarfollow.export.quantize import QLayer, QuantModel
-
-    path = Path(header)
-    if path.is_dir():
-        path = path / "sf_policy_data.h"
-    if not path.is_file():
-        raise TelemetryError(f"no exported policy header at {path}")
-    text = path.read_text()
-    max_ticks = int(_c_define(text, "SF_POLICY_MAX_TICKS"))
-    feats = []
-    for kind, side, lag, raw_max, gain, name in re.findall(
-            r"X\(SF_FEAT_(\w+), (\d+), (\d+), (\d+), (\d+)\) /\* (\w+) \*/", text):
-        feats.append(Feature(name, kind, int(side), int(lag), "", int(raw_max), int(gain), 0.0, 1.0, ""))
-    spec = ObservationSpec(tuple(feats), int(_c_define(text, "SF_OBS_HISTORY")), max_ticks,
-                           int(_c_define(text, "SF_OBS_MEMORY_PERIODS")))
-    if f'"{spec.signature()}"' != _c_define(text, "SF_OBS_SIGNATURE"):
-        raise TelemetryError(f"{path}: the observation read back does not match its SF_OBS_SIGNATURE")
-    table = re.findall(r"\{sf_w(\d+), sf_r\d+, (\d+), (\d+), (-?\d+), (-?\d+)\}", text)
-    if not table:
-        raise TelemetryError(f"{path}: no layer table (sf_layers)")
-    layers = []
-    for i, n_in, n_out, lo, hi in table:
-        try:  # the flash layout undone by cgen's own inverses
-            w = weights_from_kernel(_c_array(text, f"sf_w{i}"), int(n_out), int(n_in))
-            b, shift = rows_from_records(_c_array(text, f"sf_r{i}").astype(np.uint8), w, int16_inputs=i == "0")
-        except ValueError as e:
-            raise TelemetryError(f"{path}: layer {i}: {e}") from None
-        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), shift.astype(np.uint8), int(lo), int(hi)))
-    n_golden = int(_c_define(text, "SF_POLICY_N_GOLDEN"))
-    q = QuantModel(layers, spec, [], _c_define(text, "SF_POLICY_SHA256").strip('"'),
-                   _c_array(text, "sf_golden_in").reshape(n_golden, -1),
-                   _c_array(text, "sf_golden_out").reshape(n_golden, -1))
-    crc = int(_c_define(text, "SF_POLICY_CRC32").rstrip("UL"), 16)
-    if model_crc32(q) != crc:
-        raise TelemetryError(f"{path}: the model read back has CRC-32 {model_crc32(q):08x}, the header says {crc:08x}")
-    from sonarfollow.export.quantize import forward_int
-
-    if not np.array_equal(forward_int(q, q.golden_in), q.golden_out):
-        raise TelemetryError(f"{path}: the model read back misses its own golden vectors")
-    return q
-
-
+# -- the model to replay against ------------------------------------------------------------
 def load_model(export: str | Path | None = None, model: str | Path | None = None, env_config: str | None = None):
     """The QuantModel to replay against: an exported header (a file or its folder; the shipped
     one by default), or a trained model quantised now (``sonarfollow export``'s path)."""
@@ -302,7 +242,6 @@ def _resync_periods(spec: ObservationSpec) -> int:
 def replay(segments: list[Segment], q) -> ReplayResult:
     """Every driving period's command against the int8 reference fed the logged readings
     (``contract.InputState`` and ``export.quantize.forward_int``, as the in-the-loop tests do)."""
-    from sonarfollow.export.cgen import model_crc32
     from sonarfollow.export.quantize import forward_int
 
     res = ReplayResult()
@@ -386,8 +325,6 @@ def replay_main(log: str, export: str | None = None, model: str | None = None, e
     segments = read_log(log)
     q = load_model(export, model, env_config)
     res = replay(segments, q)
-    from sonarfollow.export.cgen import model_crc32
-
     print(f"replay {log} against the export with CRC-32 {model_crc32(q):08x}: {len(segments)} boot(s), "
           f"{sum(len(s.rows) for s in segments)} periods")
     for p in res.problems:

@@ -1,13 +1,16 @@
-"""Emit the quantised policy as a C header of PROGMEM arrays (``sf_policy_data.h``)."""
+"""The quantised policy as a C header of PROGMEM arrays (``sf_policy_data.h``): emitted
+(:func:`render_header`) and read back into the integer model (:func:`load_header_model`)."""
 
 from __future__ import annotations
 
+import re
 import zlib
+from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.contract import PWM_MAX, render_features
-from sonarfollow.export.quantize import ACT_MAX, QLayer, QuantModel
+from sonarfollow.contract import PWM_MAX, Feature, ObservationSpec, render_features
+from sonarfollow.export.quantize import ACT_MAX, QLayer, QuantModel, forward_int
 
 HEADER_NAME = "sf_policy_data.h"
 
@@ -379,3 +382,74 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
     out.append("\n#endif /* SF_POLICY_DATA_IMPL */")
     out.append("\n#endif /* SF_POLICY_DATA_H */\n")
     return "\n".join(out)
+
+
+# -- the header, read back -------------------------------------------------------------------------
+class HeaderError(ValueError):
+    """An exported header that cannot be read back as the model it says it holds."""
+
+
+def _c_array(text: str, name: str) -> np.ndarray:
+    m = re.search(rf"\b{name}\[[^\]]*\](?:\[[^\]]*\])? SF_PROGMEM = \{{(.*?)\}};", text, re.S)
+    if not m:
+        raise HeaderError(f"no array {name}")
+    return np.array([int(v) for v in re.findall(r"-?\d+", m.group(1))], dtype=np.int64)
+
+
+def _c_define(text: str, name: str) -> str:
+    m = re.search(rf"#define {name} (.+?)(?:\s*/\*.*)?$", text, re.M)
+    if not m:
+        raise HeaderError(f"no #define {name}")
+    return m.group(1).strip()
+
+
+def load_header_model(header: str | Path) -> QuantModel:
+    """The QuantModel the firmware holds, read back from an exported ``sf_policy_data.h`` (the
+    file, or its folder): weights and row records undone from the kernel's flash layout
+    (:func:`weights_from_kernel`, :func:`rows_from_records`), the observation from its
+    ``SF_OBS_FEATURES``. Checked: the header's own CRC-32, observation signature and golden
+    vectors must come out of what was read; else a :class:`HeaderError` naming the file."""
+    path = Path(header)
+    if path.is_dir():
+        path = path / HEADER_NAME
+    if not path.is_file():
+        raise HeaderError(f"no exported policy header at {path}")
+    text = path.read_text()
+    try:  # a number that is none, an array of the wrong length: all ValueErrors, named with the file
+        q, crc = _parse_header(text)
+    except ValueError as exc:
+        raise HeaderError(f"{path}: {exc}") from None
+    if model_crc32(q) != crc:
+        raise HeaderError(f"{path}: the model read back has CRC-32 {model_crc32(q):08x}, the header says {crc:08x}")
+    if not np.array_equal(forward_int(q, q.golden_in), q.golden_out):
+        raise HeaderError(f"{path}: the model read back misses its own golden vectors")
+    return q
+
+
+def _parse_header(text: str) -> tuple[QuantModel, int]:
+    """The header's model and the CRC-32 it states."""
+    max_ticks = int(_c_define(text, "SF_POLICY_MAX_TICKS"))
+    feats = []
+    for kind, side, lag, raw_max, gain, name in re.findall(
+            r"X\(SF_FEAT_(\w+), (\d+), (\d+), (\d+), (\d+)\) /\* (\w+) \*/", text):
+        feats.append(Feature(name, kind, int(side), int(lag), "", int(raw_max), int(gain), 0.0, 1.0, ""))
+    spec = ObservationSpec(tuple(feats), int(_c_define(text, "SF_OBS_HISTORY")), max_ticks,
+                           int(_c_define(text, "SF_OBS_MEMORY_PERIODS")))
+    if f'"{spec.signature()}"' != _c_define(text, "SF_OBS_SIGNATURE"):
+        raise HeaderError("the observation read back does not match its SF_OBS_SIGNATURE")
+    table = re.findall(r"\{sf_w(\d+), sf_r\d+, (\d+), (\d+), (-?\d+), (-?\d+)\}", text)
+    if not table:
+        raise HeaderError("no layer table (sf_layers)")
+    layers = []
+    for i, n_in, n_out, lo, hi in table:
+        try:  # the flash layout undone by the inverses above
+            w = weights_from_kernel(_c_array(text, f"sf_w{i}"), int(n_out), int(n_in))
+            b, shift = rows_from_records(_c_array(text, f"sf_r{i}").astype(np.uint8), w, int16_inputs=i == "0")
+        except ValueError as e:
+            raise HeaderError(f"layer {i}: {e}") from None
+        layers.append(QLayer(w.astype(np.int8), b.astype(np.int32), shift.astype(np.uint8), int(lo), int(hi)))
+    n_golden = int(_c_define(text, "SF_POLICY_N_GOLDEN"))
+    q = QuantModel(layers, spec, [], _c_define(text, "SF_POLICY_SHA256").strip('"'),
+                   _c_array(text, "sf_golden_in").reshape(n_golden, -1),
+                   _c_array(text, "sf_golden_out").reshape(n_golden, -1))
+    return q, int(_c_define(text, "SF_POLICY_CRC32").rstrip("UL"), 16)

@@ -28,11 +28,11 @@ def main(argv: list[str] | None = None) -> int:
 
     from sonarfollow.agents.evaluate import run_episode
     from sonarfollow.agents.firmware_agent import FIRMWARE_DIR, FirmwareAgent
-    from sonarfollow.agents.telemetry import load_header_model
     from sonarfollow.contract import InputState
     from sonarfollow.envs.config import load_env_config
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
     from sonarfollow.export.avrbench import build_bench, run_elf
+    from sonarfollow.export.cgen import load_header_model
     from sonarfollow.export.quantize import forward_int
 
     with tempfile.TemporaryDirectory() as tmp:

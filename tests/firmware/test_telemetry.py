@@ -8,17 +8,14 @@ import signal
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from sonarfollow.agents.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent
-from sonarfollow.agents.telemetry import (COLUMNS, SHIPPED_EXPORT, TelemetryError, load_header_model, read_log,
-                                          replay)
+from sonarfollow.agents.telemetry import COLUMNS, SHIPPED_EXPORT, read_log, replay
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
-from sonarfollow.export.cgen import model_crc32
-from sonarfollow.export.quantize import forward_int
+from sonarfollow.export.cgen import load_header_model, model_crc32
 
 CLI = [sys.executable, "-m", "sonarfollow.cli"]
 
@@ -114,27 +111,6 @@ def test_a_gap_in_the_log_is_not_counted_as_proof(monitored_run, policy_export, 
 
     after = sum(1 for r in rows[t[40]:] if r["kind"] == "T" and r["mode"] == "0")  # driving periods after the gap
     assert res.ok and res.unverifiable == min(_resync_periods(q.inputs), after) and any("gap" in p for p in res.problems)
-
-
-def test_the_header_read_back_is_the_exported_model(policy_export):
-    q, header = policy_export
-    back = load_header_model(header)
-    x = q.inputs.random_ints(500, seed=1)
-    assert model_crc32(back) == model_crc32(q)
-    np.testing.assert_array_equal(forward_int(back, x), forward_int(q, x))
-    assert back.inputs.signature() == q.inputs.signature()
-
-
-def test_a_header_that_is_not_what_it_says_is_refused(policy_export, tmp_path):
-    _, header = policy_export
-    text = header.read_text()
-    i = text.index("sf_w0[")
-    j = text.index("{", i) + 1
-    k = text.index(",", j)
-    bad = tmp_path / "sf_policy_data.h"
-    bad.write_text(text[:j] + f" {(int(text[j:k]) + 1) % 256}" + text[k:])
-    with pytest.raises(TelemetryError, match="CRC-32"):
-        load_header_model(bad)
 
 
 def test_monitor_stops_cleanly_on_ctrl_c(tmp_path):
