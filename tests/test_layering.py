@@ -37,8 +37,8 @@ def test_envs_import_neither_agents_nor_export():
     assert not any(bad.values()), f"envs imports agents/export: {bad}"
 
 
-def test_the_contract_and_config_machinery_import_no_room_at_module_level():
-    for name in ("contract.py", "config.py"):
+def test_the_contract_and_the_shared_machinery_import_no_room_at_module_level():
+    for name in ("contract.py", "config.py", "jsonio.py"):
         mods = _imports(ROOT / name, top_level_only=True)
         assert not [m for m in mods if m.startswith("sonarfollow.")], (name, mods)
 
