@@ -11,8 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from sonarfollow.agents.evaluate import VALIDATION_SEED_BASE, run_suite, summarise
-from sonarfollow.agents.train import _atomic_json, score
+from sonarfollow.agents.train import score
 from sonarfollow.envs.config import ConfigError, load_env_config
+from sonarfollow.jsonio import write_json
 
 SEED_BASE = VALIDATION_SEED_BASE + 100
 WORLDS = (("nominal", False), ("randomised", True))
@@ -70,5 +71,5 @@ def main(specs: list[str], seeds: int, workers: int | None, out: str | None, env
     print(text)
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        _atomic_json(results, Path(out))  # training's own atomic JSON write
+        write_json(out, results)
     return 0

@@ -28,11 +28,15 @@ runs the same scenarios in seeded randomised worlds (``envs.robustness``) on
 ``ROBUSTNESS_SEED_BASE`` (3,000,000+) seeds. Picking the best model while training
 runs the same scenarios on ``VALIDATION_SEED_BASE`` seeds, apart from both: the suite's
 figures are never the ones a model was chosen by.
+
+``metrics.json`` (:func:`write_results`: the agent, its summaries per scenario and overall, every
+episode) is strict JSON (``sonarfollow.jsonio``): a reacquire time never reached (∞) and an
+undefined RMS gap error (no step with the leader in the beam: NaN) are written ``null``, and
+:func:`sonarfollow.jsonio.read_json` reads them back as ∞ and NaN.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import pickle
@@ -48,6 +52,7 @@ from tqdm import tqdm
 from sonarfollow.envs.config import EnvConfig, load_env_config
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE, robust_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.jsonio import write_json
 
 EVAL_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 2_000_000
@@ -365,9 +370,7 @@ def write_results(eps: list[Episode], out_dir: str | Path, label: str, env_cfg: 
     by = summarise_by_scenario(eps)
     data = {"agent": label, "metrics": by,
             "episodes": [{k: v for k, v in e.__dict__.items() if k != "trace"} for e in eps]}
-    tmp = out / "metrics.json.tmp"
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(out / "metrics.json")
+    write_json(out / "metrics.json", data)
     (out / "metrics.md").write_text(f"# {label}\n\n{markdown_table(by)}\n")
     plots.gap_over_time(eps, env_cfg, out / "gap.png", title=label)
     plots.trajectories(eps, out / "trajectories.png", title=label)

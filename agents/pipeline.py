@@ -4,7 +4,8 @@ report, each stage cached on a hash of its inputs.
 Stages write into one run folder (default ``runs/run__<config>[__quick]``). A stage whose
 inputs (config, upstream artifacts, relevant sources) hash as before and whose outputs exist is
 skipped. A failing stage stops the run with the stage's name, the reason, and the command that
-reruns just that stage.
+reruns just that stage. ``stages.json`` holds each finished stage's key, time and result, in
+strict JSON (``sonarfollow.jsonio``: a metric never reached or undefined is ``null``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from pydantic import Field
 
 from sonarfollow.config import CONFIG_DIR, ConfigError, StrictModel, deep_merge, read_yaml, validate
 from sonarfollow.envs.config import EnvConfig, load_env_config
+from sonarfollow.jsonio import read_json, write_json
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RUN_CONFIG = CONFIG_DIR / "run" / "default.yaml"
@@ -129,7 +131,7 @@ class Pipeline:
         if not self.train_cfg_path.is_file():
             raise ConfigError(f"train_config not found: {self.train_cfg_path}")
         self.state_path = self.dir / "stages.json"
-        self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
+        self.state = read_json(self.state_path) if self.state_path.exists() else {}
         self.source_root = ROOT
         """Where the sources in STAGE_SOURCES are read from (the package itself)."""
         self.stages = self._stages()
@@ -202,7 +204,7 @@ class Pipeline:
                 final.parent.mkdir(exist_ok=True)
                 run_dir.rename(final)
                 shutil.rmtree(tmp, ignore_errors=True)
-                meta = json.loads((final / "meta.json").read_text())
+                meta = read_json(final / "meta.json")
                 runs[seed] = {"train_seconds": meta["train_seconds"], "steps": meta["steps"], "curve": meta["curve"],
                               "best_step": meta.get("best_step"), "best_score": meta.get("best_score"),
                               "run": str(final)}
@@ -357,9 +359,7 @@ class Pipeline:
                 raise StageError(f"stage '{st.name}' ({st.title}) failed: {detail}; rerun just this stage: "
                                  f"{self.command(st.name)}" + (f"\n{more}" if more else "")) from exc
             self.state[st.name] = {"key": key, "seconds": round(time.time() - t0, 1), "result": result}
-            tmp = self.state_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(self.state, indent=2, default=str))
-            tmp.replace(self.state_path)
+            write_json(self.state_path, self.state, default=str)
             print(f"[{i}/{len(self.stages)}] {st.title}: done in {time.time() - t0:.0f} s — {_outcome(st.name, result)}")
         from sonarfollow.agents.report import write_report
 

@@ -45,6 +45,7 @@ from sonarfollow.agents.train import DEFAULT_TRAIN_CONFIG, TRAIN_SCHEMA_VERSION,
 from sonarfollow.envs import ENV_ID
 from sonarfollow.config import ConfigError, StrictModel, config_path, deep_merge, read_yaml, strip_version, validate
 from sonarfollow.envs.config import ENV_SCHEMA_VERSION, EnvConfig
+from sonarfollow.jsonio import read_json, write_json
 
 METRIC_SIGN = {"score": 1.0, "rms_gap_m": -1.0, "in_band": 1.0, "dduty": -1.0, "energy_j": -1.0}
 """Objective metrics of the validation episodes and their sense (the objective is maximised)."""
@@ -395,16 +396,14 @@ def _run_trial(trial, sweep: Sweep, folder: Path) -> float:
         runs = sorted(folder.glob(f"{ENV_ID}__{name}__*"))
         if runs:  # the run folder says why it stopped
             meta_path = runs[-1] / "meta.json"
-            meta = json.loads(meta_path.read_text())
+            meta = read_json(meta_path)
             meta["pruned"] = {"reason": str(exc), "curve": curve}
-            tmp = meta_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(meta, indent=2))
-            os.replace(tmp, meta_path)
+            write_json(meta_path, meta)
             trial.set_user_attr("run_dir", str(runs[-1]))
         raise
     trial.set_user_attr("run_dir", str(run_dir))
     value, s = validation_objective(run_dir / "best_model.zip", env_cfg, sweep.seeds(cfg), sweep.cfg.objective.metric)
-    meta = json.loads((run_dir / "meta.json").read_text())
+    meta = read_json(run_dir / "meta.json")
     trial.set_user_attr("metrics", {k: s[k] for k in METRIC_SIGN if k in s} | {
         "collision_rate": s["collision_rate"], "lost_rate": s["lost_rate"]})
     trial.set_user_attr("best_step", meta.get("best_step"))

@@ -8,7 +8,6 @@ failure leaves nothing half-written.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -21,6 +20,7 @@ from sonarfollow.export.actor import ActorMLP, ModelError, fold_normalisation, l
 from sonarfollow.export.cgen import HEADER_NAME, model_bytes, render_header
 from sonarfollow.export.qat import quantize_with_qat, resolve_qat, training_env_config
 from sonarfollow.export.quantize import QuantModel, calibration_observations, forward_int, quantize
+from sonarfollow.jsonio import dumps
 
 POLICY_FLASH_BUDGET_B = UNO.policy_flash_budget_b
 """Flash the model data may take: a quarter of the Uno, leaving room for the firmware."""
@@ -183,7 +183,7 @@ def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | No
     out = Path(out_dir)
     _check_folder(out)
     q, header, meta = build_c_export(model, env_config, qat)
-    _write_atomic({out / HEADER_NAME: header, out / "policy.json": json.dumps(meta, indent=2) + "\n"})
+    _write_atomic({out / HEADER_NAME: header, out / "policy.json": dumps(meta)})
     return meta
 
 
@@ -211,7 +211,7 @@ def export_onnx(model: str | Path | None, out_dir: str | Path) -> dict:
         err = check_onnx(tmp_path, actor)
         data = tmp_path.read_bytes()
     meta = {"model": str(path), "model_sha256": _sha256(path), "onnx_max_abs_error": err}
-    _write_atomic({out / "policy.onnx": data, out / "policy_onnx.json": json.dumps(meta, indent=2) + "\n"})
+    _write_atomic({out / "policy.onnx": data, out / "policy_onnx.json": dumps(meta)})
     return meta
 
 

@@ -1,8 +1,9 @@
-"""``sonarfollow ship``: make a training run's best model the shipped default policy."""
+"""``sonarfollow ship``: make a training run's best model the shipped default policy, with its
+``record.json`` (strict JSON, ``sonarfollow.jsonio``: a metric never reached or undefined is
+``null``)."""
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import yaml
 from sonarfollow.contract import GENERATED_DIR
 from sonarfollow.export.actor import DEFAULT_MODEL, resolve_model
 from sonarfollow.export.export import export_c
+from sonarfollow.jsonio import read_json, write_json
 
 
 def ship(run_dir: str | Path) -> Path:
@@ -22,7 +24,7 @@ def ship(run_dir: str | Path) -> Path:
     for need in ("meta.json", "config.yaml"):  # everything read before anything is replaced
         if not (run / need).is_file():
             raise FileNotFoundError(f"{run}: not a training run folder (no {need})")
-    meta = json.loads((run / "meta.json").read_text())
+    meta = read_json(run / "meta.json")
     dest = DEFAULT_MODEL.parent
     dest.mkdir(parents=True, exist_ok=True)
     tmp = dest / "policy.zip.tmp"
@@ -34,14 +36,12 @@ def ship(run_dir: str | Path) -> Path:
               "config": yaml.safe_load((run / "config.yaml").read_text())}
     stages = run.parent / "stages.json"  # trained by `sonarfollow run`: its evaluations too
     if stages.is_file():
-        st = json.loads(stages.read_text())
+        st = read_json(stages)
         record["final_suite"] = {k: v["result"]["overall"] for k, v in st.items() if "overall" in v.get("result", {})}
         if "seeds" in st:  # a record of every seed trained beside the shipped one
             record["all_seeds"] = st["seeds"]["result"]
             record["training"] = st["train"]["result"].get("seeds")
-    tmp = dest / "record.json.tmp"
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(dest / "record.json")
+    write_json(dest / "record.json", record)
     # the run's config beside the model, as in a run folder: what QAT reads the training world from
     tmp = dest / "config.yaml.tmp"
     shutil.copyfile(run / "config.yaml", tmp)

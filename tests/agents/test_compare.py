@@ -1,11 +1,11 @@
 """``sonarfollow compare``: configs' runs on validation seeds, never the suite's."""
 
-import json
-
 from sonarfollow.agents import compare as cmp
 from sonarfollow.agents.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
 from sonarfollow.export.actor import DEFAULT_MODEL
+from sonarfollow.jsonio import read_json
+from tests.test_jsonio import strict_loads
 
 
 def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, capsys):
@@ -13,7 +13,8 @@ def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, ca
     out = tmp_path / "cmp.json"
     assert cmp.main([f"shipped={DEFAULT_MODEL}", f"again={DEFAULT_MODEL},{DEFAULT_MODEL}"], seeds=1, workers=1,
                     out=str(out)) == 0
-    res = json.loads(out.read_text())
+    strict_loads(out.read_text())  # what jq or JSON.parse take
+    res = read_json(out)
     one = res["shipped"][str(DEFAULT_MODEL)]
     assert set(one) == {"nominal", "randomised"} and one["nominal"] != one["randomised"]  # two different worlds
     assert res["again"][str(DEFAULT_MODEL)] == one  # seeded: the same figures again

@@ -1,13 +1,15 @@
 """The evaluation suite: held-out seeds, metric arithmetic, determinism, outputs."""
 
-import json
+import math
 
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, Episode, evaluate, run_suite, suite,
+from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, Episode, evaluate, markdown_table, run_suite, suite,
                                          summarise)
 from sonarfollow.envs.config import load_env_config
+from sonarfollow.jsonio import read_json
+from tests.test_jsonio import strict_loads
 
 
 def test_suite_seeds_are_held_out_and_cover_every_scenario():
@@ -40,12 +42,32 @@ def test_evaluate_writes_json_markdown_and_plots(tmp_path):
     env_yaml = tmp_path / "short.yaml"
     env_yaml.write_text("episode:\n  duration_s: 2.0\n")
     by = evaluate("s-path", str(env_yaml), seeds=1, workers=1, out_dir=tmp_path / "out")
-    data = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    data = read_json(tmp_path / "out" / "metrics.json")
     n = len(load_env_config().episode.scenarios)  # one seed of every scenario (9 with the two rooms)
     assert data["metrics"]["overall"]["episodes"] == n == by["overall"]["episodes"]
     assert "| **overall** |" in (tmp_path / "out" / "metrics.md").read_text()
     for png in ("gap.png", "trajectories.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
+
+
+def test_metrics_json_is_strict_and_reads_back_never_reacquired_as_infinite(tmp_path):
+    """The S-path follower loses the receding leader of leaving_cones for good (a reacquire time
+    of ∞) and never has the absent leader in its beam in 7 s (an undefined RMS): both are null
+    in metrics.json, which a strict parser takes, and read back the table printed from memory."""
+    env_yaml = tmp_path / "short.yaml"
+    env_yaml.write_text("episode:\n  duration_s: 7.0\n  scenarios: [leaving_cones, absent_then_appearing]\n")
+    by = evaluate("s-path", str(env_yaml), seeds=1, workers=1, out_dir=tmp_path / "out")
+    assert by["overall"]["reacquire_p90_s"] == math.inf and math.isnan(by["absent_then_appearing"]["rms_gap_m"])
+    text = (tmp_path / "out" / "metrics.json").read_text()
+    raw = strict_loads(text)  # raises on Infinity / NaN
+    assert raw["metrics"]["overall"]["reacquire_p90_s"] is None
+    assert raw["metrics"]["absent_then_appearing"]["rms_gap_m"] is None
+    assert None in next(e for e in raw["episodes"] if e["scenario"] == "leaving_cones")["reacquire_s"]
+    back = read_json(tmp_path / "out" / "metrics.json")
+    assert back["metrics"]["overall"]["reacquire_p90_s"] == math.inf
+    assert math.isnan(back["metrics"]["absent_then_appearing"]["rms_gap_m"])
+    assert math.inf in next(e for e in back["episodes"] if e["scenario"] == "leaving_cones")["reacquire_s"]
+    assert markdown_table(back["metrics"]) == markdown_table(by) and "∞" in markdown_table(back["metrics"])
 
 
 class _Parked:

@@ -1,10 +1,13 @@
 """`sonarfollow run --quick`: every stage, the report, caching, and a failing stage's message."""
 
+import math
 import os
 
 import pytest
+import yaml
 
-from sonarfollow.agents.pipeline import Pipeline, StageError
+from sonarfollow.agents.pipeline import DEFAULT_RUN_CONFIG, Pipeline, StageError
+from tests.test_jsonio import strict_loads
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +85,31 @@ def test_the_int8_stage_evaluates_the_exported_header(quick_run, monkeypatch):
     again = Pipeline(quick=True, out=pipe.dir)
     again.run("int8")
     assert again.state["int8"]["result"]["overall"] == pipe.state["int8"]["result"]["overall"]
+
+
+def test_stages_json_is_strict_and_a_new_pipeline_reads_back_what_it_meant(tmp_path):
+    """One light stage: the S-path baseline on one seed of two scenarios, 7 s each, where the
+    follower loses the receding leader for good (reacquire ∞) and never has the absent one in
+    its beam (RMS undefined). stages.json takes a strict parser; the next pipeline reads ∞ back
+    and its report prints it."""
+    (tmp_path / "env.yaml").write_text("episode: {scenarios: [leaving_cones, absent_then_appearing]}\n")
+    run_cfg = yaml.safe_load(DEFAULT_RUN_CONFIG.read_text())
+    run_cfg.update(env_config=str(tmp_path / "env.yaml"), workers=1)
+    run_cfg["quick"]["episode_duration_s"] = 7.0
+    (tmp_path / "run.yaml").write_text(yaml.safe_dump(run_cfg))
+    pipe = Pipeline(tmp_path / "run.yaml", quick=True, out=tmp_path / "run")
+    pipe.run("baseline")
+    raw = strict_loads((pipe.dir / "stages.json").read_text())["baseline"]["result"]
+    assert raw["overall"]["reacquire_p90_s"] is None and raw["by_scenario"]["absent_then_appearing"]["rms_gap_m"] is None
+    again = Pipeline(tmp_path / "run.yaml", quick=True, out=pipe.dir)
+    back = again.state["baseline"]["result"]
+    assert back["overall"]["reacquire_p90_s"] == math.inf
+    assert math.isnan(back["by_scenario"]["absent_then_appearing"]["rms_gap_m"])
+    from sonarfollow.agents.report import write_report
+
+    (pipe.dir / "report.md").unlink()
+    row = next(l for l in write_report(again).read_text().splitlines() if l.startswith("| S-path (baseline"))
+    assert "∞" in row
 
 
 def test_unknown_stage_is_refused(quick_run):

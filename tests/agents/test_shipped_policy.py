@@ -1,7 +1,5 @@
 """The shipped policy: it loads, it fits the export, and the firmware's header is its export."""
 
-import json
-
 import pytest
 
 from sonarfollow.export.actor import load_actor
@@ -9,10 +7,11 @@ from sonarfollow.export.actor import DEFAULT_MODEL
 from sonarfollow.export.export import build_c_export
 from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
 from sonarfollow.agents.train import score
+from sonarfollow.jsonio import read_json
 
 
 def test_shipped_policy_has_its_record():
-    record = json.loads((DEFAULT_MODEL.parent / "record.json").read_text())
+    record = read_json(DEFAULT_MODEL.parent / "record.json")
     for key in ("commit", "seed", "train_seconds", "config", "final_suite"):
         assert record[key] is not None, key
     suite = record["final_suite"]

@@ -10,6 +10,8 @@ from sonarfollow.agents import train as tr
 from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, load_actor
 from sonarfollow.agents.ppo import PolicyAgent
 from sonarfollow.envs.config import ConfigError
+from sonarfollow.jsonio import read_json
+from tests.test_jsonio import strict_loads
 
 TINY = {
     "total_timesteps": 1024, "n_envs": 2, "checkpoint_interval_steps": 512,
@@ -141,7 +143,8 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     monkeypatch.setattr(shipping, "DEFAULT_MODEL", tmp_path / "shipped" / "policy.zip")
     monkeypatch.setattr(shipping, "GENERATED_DIR", tmp_path / "generated")
     shipping.ship(run)
-    record = json.loads((tmp_path / "shipped" / "record.json").read_text())
+    strict_loads((tmp_path / "shipped" / "record.json").read_text())  # what jq or JSON.parse take
+    record = read_json(tmp_path / "shipped" / "record.json")
     assert record["seed"] == 0 and record["steps"] >= 1024 and record["config"]["train"]["n_envs"] == 2
     assert (tmp_path / "shipped" / "policy.zip").read_bytes() == (run / "best_model.zip").read_bytes()
     # the training world travels with it (QAT fine-tunes in it)

@@ -1,13 +1,14 @@
 """RL Baselines3 Zoo as a client: its training with the repo's hyper-parameter file, then
 ``sonarfollow evaluate`` and ``sonarfollow export`` on what it saved."""
 
-import json
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
+
+from sonarfollow.jsonio import read_json
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 ZOO_CONF = ROOT / "configs" / "zoo" / "ppo.yml"
@@ -50,12 +51,12 @@ def test_zoo_trains_then_sonarfollow_evaluates_and_exports(tmp_path, normalize):
                          "--env-config", str(env_yaml), "--out", str(tmp_path / "eval")],
                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert ev.returncode == 0, ev.stderr[-2000:]
-    metrics = json.loads((tmp_path / "eval" / "metrics.json").read_text())["metrics"]["overall"]
+    metrics = read_json(tmp_path / "eval" / "metrics.json")["metrics"]["overall"]
     from sonarfollow.envs.config import SCENARIOS
 
     assert metrics["episodes"] == len(SCENARIOS)
     ex = subprocess.run([*cli, "export", "--model", str(run), "--out", str(tmp_path / "export")],
                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert ex.returncode == 0, ex.stderr[-2000:]
-    meta = json.loads((tmp_path / "export" / "policy.json").read_text())
+    meta = read_json(tmp_path / "export" / "policy.json")
     assert meta["sizes"] == [12, 16, 16, 2] and meta["error_rollouts"]["max"] < 0.05
