@@ -18,7 +18,6 @@ checkpoints) and the run folder ``runs/{env}__{config}__{seed}__{time}/``::
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shlex
@@ -39,6 +38,7 @@ from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb
 from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
                                          summarise, write_results)
 from sonarfollow.envs import ENV_ID
+from sonarfollow.jsonio import read_json, write_json
 from sonarfollow.config import CONFIG_DIR, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
 from sonarfollow.envs.config import EnvConfig, dump_env_config, env_config_from_saved, load_env_config
 
@@ -213,7 +213,7 @@ def _read_json(path: Path) -> dict:
     from sonarfollow.envs.config import ConfigError
 
     try:
-        data = json.loads(path.read_text())
+        data = read_json(path)
     except FileNotFoundError:
         raise ConfigError(f"{path} is missing") from None
     except (OSError, ValueError) as exc:
@@ -248,11 +248,6 @@ def new_run_dir(runs_dir: Path, name: str) -> Path:
             continue
     raise FileExistsError(f"{runs_dir}: 999 run folders named {name}[__k] exist already")
 
-
-def _atomic_json(data: dict, path: Path) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
 
 
 SCORE_FORMULA = "in band − lost − 2·collisions − RMS [m]"
@@ -399,7 +394,7 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             ck.mkdir(exist_ok=True)
             _atomic_save(self.model, ck / "latest.zip")
             state.update(num_timesteps=self.num_timesteps, next_eval=self.next_eval, next_ckpt=self.next_ckpt)
-            _atomic_json(state, ck / "state.json")
+            write_json(ck / "state.json", state)
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -527,7 +522,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         (run_dir / "config.yaml").write_text(yaml.safe_dump(
             {"train": dump_train_config(cfg), "env": dump_env_config(env_cfg)}, sort_keys=False))
         meta = {"commit": _git_commit(), "seed": cfg.seed, "started": stamp, "train_seconds": 0.0}
-        _atomic_json(meta, run_dir / "meta.json")
+        write_json(run_dir / "meta.json", meta)
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
@@ -601,7 +596,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                 curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start)
     if finalists is not None:  # the fresh score: the better one to compare seeds by
         meta.update(finalists=finalists, best_step=finalists["chosen_step"], best_score=finalists["score"])
-    _atomic_json(meta, run_dir / "meta.json")
+    write_json(run_dir / "meta.json", meta)
     if final_eval:
         report(run_dir, env_cfg, cfg.eval.final_seeds, workers)
     return run_dir
@@ -618,7 +613,7 @@ def report(run_dir: Path, env_cfg: EnvConfig, seeds: int, workers: int | None = 
     base_eps = run_suite("s-path", env_cfg, seeds, workers, desc="evaluate s-path")
     by_pol = write_results(policy_eps, run_dir / "eval" / "ppo", "ppo", env_cfg)
     by_base = write_results(base_eps, run_dir / "eval" / "s-path", "s-path", env_cfg)
-    meta = json.loads((run_dir / "meta.json").read_text())
+    meta = read_json(run_dir / "meta.json")
     table = comparison_table({"s-path": by_base["overall"], "ppo": by_pol["overall"]})
     text = (f"# Training report: {run_dir.name}\n\n"
             f"commit `{meta['commit']}`, seed {meta['seed']}, {meta['steps']} steps, "
@@ -629,7 +624,7 @@ def report(run_dir: Path, env_cfg: EnvConfig, seeds: int, workers: int | None = 
     print(table)
     print(f"report: {run_dir / 'report.md'}")
     meta["final"] = {"ppo": by_pol["overall"], "s-path": by_base["overall"]}
-    _atomic_json(meta, run_dir / "meta.json")
+    write_json(run_dir / "meta.json", meta)
     return meta["final"]
 
 
@@ -643,7 +638,7 @@ def train_seeds(config: str | Path | None, seeds: list[int], runs_dir: str | Pat
     # the job runs do not reach its later seeds
     configs = [load_configs(config, deep_merge(overrides or {}, {"seed": seed})) for seed in seeds]
     runs = [train(config, runs_dir=runs_dir, workers=workers, configs=c) for c in configs]
-    finals = {str(seed): json.loads((r / "meta.json").read_text())["final"] for seed, r in zip(seeds, runs)}
+    finals = {str(seed): read_json(r / "meta.json")["final"] for seed, r in zip(seeds, runs)}
     text = ("## PPO on the full suite, every seed\n\n" + multi_seed_table({k: v["ppo"] for k, v in finals.items()})
             + "\n\n## S-path on the same episodes\n\n"
             + comparison_table({"s-path": next(iter(finals.values()))["s-path"]}) + "\n")

@@ -98,18 +98,18 @@ def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path,
 
 
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
-    real_json = tr._atomic_json
+    real_json = tr.write_json
 
-    def write_then_die(data, path):
-        real_json(data, path)
+    def write_then_die(path, data):
+        real_json(path, data)
         if path.name == "state.json":
             raise KeyboardInterrupt  # the process is killed right after its first checkpoint
 
-    monkeypatch.setattr(tr, "_atomic_json", write_then_die)
+    monkeypatch.setattr(tr, "write_json", write_then_die)
     with pytest.raises(KeyboardInterrupt):
         tr.train(overrides={**TINY, "env_config": short_env, "total_timesteps": 2048}, runs_dir=tmp_path / "runs",
                  final_eval=False)
-    monkeypatch.setattr(tr, "_atomic_json", real_json)
+    monkeypatch.setattr(tr, "write_json", real_json)
     (run,) = list((tmp_path / "runs").iterdir())
     state = json.loads((run / "checkpoints" / "state.json").read_text())
     assert 0 < state["num_timesteps"] < 2048
