@@ -1,10 +1,10 @@
 """``sonarfollow compare``: choose between training configs (or models) without the suite.
 
 Every run's kept model is evaluated in the nominal world and in seeded randomised worlds on
-validation seeds apart from the suite, the robustness suite and the 6 per scenario that chose the
-checkpoints during training (``VALIDATION_SEED_BASE + 100`` on); per config, the mean, min and
-max over its runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics
-behind it."""
+validation seeds apart from the suite, the robustness suite and those that chose the kept model
+during training (``VALIDATION_SEED_BASE + 100`` on); per config, the mean, min and max over its
+runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics behind it, in each
+world and averaged over the two (``both``: what training's finalists are chosen by)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from sonarfollow.jsonio import write_json
 
 SEED_BASE = VALIDATION_SEED_BASE + 100
 WORLDS = (("nominal", False), ("randomised", True))
+BOTH = "both"
 KEYS = ("score", "rms_gap_m", "in_band", "collision_rate", "lost_rate")
 
 
@@ -48,6 +49,7 @@ def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None 
                                 workers=workers, progress=progress, desc=f"{name} {run.name} {world}")
                 s = summarise(eps, bootstrap=0)
                 row[world] = {"score": score(s), **{k: s[k] for k in KEYS[1:]}}
+            row[BOTH] = {k: (row["nominal"][k] + row["randomised"][k]) / 2 for k in KEYS}
             out.setdefault(name, {})[str(run)] = row
     return out
 
@@ -55,7 +57,7 @@ def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None 
 def table(results: dict) -> str:
     lines = ["| config | world | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
     for name, runs in results.items():
-        for world, _ in WORLDS:
+        for world in [w for w, _ in WORLDS] + [BOTH]:
             cells = []
             for k in KEYS:
                 v = [r[world][k] for r in runs.values()]

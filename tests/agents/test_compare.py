@@ -16,7 +16,8 @@ def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, ca
     strict_loads(out.read_text())  # what jq or JSON.parse take
     res = read_json(out)
     one = res["shipped"][str(DEFAULT_MODEL)]
-    assert set(one) == {"nominal", "randomised"} and one["nominal"] != one["randomised"]  # two different worlds
+    assert set(one) == {"nominal", "randomised", "both"} and one["nominal"] != one["randomised"]  # two different worlds
+    assert one["both"]["score"] == (one["nominal"]["score"] + one["randomised"]["score"]) / 2
     assert res["again"][str(DEFAULT_MODEL)] == one  # seeded: the same figures again
     printed = capsys.readouterr().out
-    assert "| shipped (1) | nominal |" in printed and "| again (1) | randomised |" in printed
+    assert "| shipped (1) | nominal |" in printed and "| again (1) | randomised |" in printed and "| again (1) | both |" in printed
