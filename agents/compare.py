@@ -2,7 +2,7 @@
 
 Every run's kept model is evaluated in the nominal world and in seeded randomised worlds on
 validation seeds apart from the suite, the robustness suite and those that chose the kept model
-during training (``VALIDATION_SEED_BASE + 100`` on); per config, the mean, min and max over its
+during training (``COMPARE_SEED_BASE``); per config, the mean, min and max over its
 runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics behind it, in each
 world and averaged over the two (``both``: what training's finalists are chosen by)."""
 
@@ -10,15 +10,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sonarfollow.agents.evaluate import VALIDATION_SEED_BASE, run_suite, summarise
-from sonarfollow.agents.train import score
+from sonarfollow.agents.evaluate import COMPARE_SEED_BASE as SEED_BASE
+from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.jsonio import write_json
 
-SEED_BASE = VALIDATION_SEED_BASE + 100
-WORLDS = (("nominal", False), ("randomised", True))
-BOTH = "both"
-KEYS = ("score", "rms_gap_m", "in_band", "collision_rate", "lost_rate")
+KEYS = ("score", *WORLD_METRICS)
 
 
 def parse_groups(specs: list[str]) -> dict[str, list[Path]]:
@@ -38,26 +35,21 @@ def parse_groups(specs: list[str]) -> dict[str, list[Path]]:
 def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None = None,
             progress: bool = True, env_config: str | None = None) -> dict:
     """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario), in the
-    env config's world (``env_config``: a partial YAML over the default) and randomised."""
+    env config's world (``env_config``: a partial YAML over the default; its randomisation off),
+    fully randomised, and both (:func:`~sonarfollow.agents.train.score_worlds`)."""
     env_cfg = load_env_config(env_config)
     out: dict = {}
     for name, runs in groups.items():
         for run in runs:
-            row = {}
-            for world, rob in WORLDS:
-                eps = run_suite(str(run), env_cfg, seeds=seeds, robustness=rob, seed_base=SEED_BASE,
-                                workers=workers, progress=progress, desc=f"{name} {run.name} {world}")
-                s = summarise(eps, bootstrap=0)
-                row[world] = {"score": score(s), **{k: s[k] for k in KEYS[1:]}}
-            row[BOTH] = {k: (row["nominal"][k] + row["randomised"][k]) / 2 for k in KEYS}
-            out.setdefault(name, {})[str(run)] = row
+            out.setdefault(name, {})[str(run)] = score_worlds(str(run), env_cfg, seeds, SEED_BASE, workers,
+                                                              progress, desc=f"{name} {run.name}")
     return out
 
 
 def table(results: dict) -> str:
     lines = ["| config | world | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
     for name, runs in results.items():
-        for world in [w for w, _ in WORLDS] + [BOTH]:
+        for world in (*WORLDS, "both"):
             cells = []
             for k in KEYS:
                 v = [r[world][k] for r in runs.values()]

@@ -59,6 +59,7 @@ VALIDATION_SEED_BASE = 2_000_000
 """Validation seeds, per scenario: + 0..49 the periodic evaluation during training, + 50..99 its
 finalists' (:func:`sonarfollow.agents.train.choose_finalist`), + 100.. ``sonarfollow compare``."""
 FINALIST_SEED_BASE = VALIDATION_SEED_BASE + 50
+COMPARE_SEED_BASE = VALIDATION_SEED_BASE + 100
 DEFAULT_SEEDS = 20
 """Seeds per scenario of the final suite (7 scenarios: 140 episodes)."""
 LOST_AFTER_S = 2.0

@@ -236,6 +236,9 @@ class Sweep:
         if self.train_path != DEFAULT_TRAIN_CONFIG:  # a partial training YAML over the default
             data = deep_merge(data, strip_version(read_yaml(self.train_path), TRAIN_SCHEMA_VERSION,
                                                   str(self.train_path), "training"))
+        # a trial keeps its periodic best (no finalists): the objective below scores that model
+        # on the episodes it was picked on, the same for every trial, at no extra episodes
+        data = deep_merge(data, {"eval": {"finalists": 1}})
         self.train_data = deep_merge(data, {**self.cfg.overrides, "total_timesteps": self.cfg.budget_steps})
         base = validate(TrainConfig, self.train_data, f"{self.train_path} (with the sweep's overrides)")
         env_path = self.cfg.env_config or base.env_config

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -379,12 +380,15 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             self.logger.record("eval/collision_rate", s["collision_rate"])
             self.logger.record("eval/lost_rate", s["lost_rate"])
             state.setdefault("curve", []).append([self.num_timesteps, sc, s["rms_gap_m"]])
+            if cfg.eval.finalists > 1:  # a new best is always one
+                _keep_candidate(self.model, run_dir, state, cfg.eval.finalists, self.num_timesteps, sc)
             if sc > state.get("best_score", -math.inf):
                 state["best_score"] = sc
                 state["best_step"] = self.num_timesteps
-                _atomic_save(self.model, run_dir / "best_model.zip")
-            if cfg.eval.finalists > 1:
-                _keep_candidate(self.model, run_dir, state, cfg.eval.finalists, self.num_timesteps, sc)
+                if cfg.eval.finalists > 1:
+                    _atomic_copy(_candidate(run_dir, self.num_timesteps), run_dir / "best_model.zip")
+                else:
+                    _atomic_save(self.model, run_dir / "best_model.zip")
             self.bar.set_postfix(score=f"{sc:.3f}", best=f"{state['best_score']:.3f}", rms=f"{s['rms_gap_m']:.3f}")
             if on_eval is not None:  # may raise (a sweep's pruning): it propagates out of train()
                 on_eval(self.num_timesteps, sc)
@@ -395,6 +399,7 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             _atomic_save(self.model, ck / "latest.zip")
             state.update(num_timesteps=self.num_timesteps, next_eval=self.next_eval, next_ckpt=self.next_ckpt)
             write_json(ck / "state.json", state)
+            _prune_candidates(run_dir, state)  # only now: a resume from this state finds its files
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -429,9 +434,17 @@ def _candidate(run_dir: Path, step: int) -> Path:
     return run_dir / "candidates" / f"step_{step}.zip"
 
 
+def _atomic_copy(src: Path, dst: Path) -> None:
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+
+
 def _keep_candidate(model, run_dir: Path, state: dict, k: int, step: int, sc: float) -> None:
-    """Keep the model if its periodic score is among the ``k`` best so far (ties: the earlier
-    stays); the one it displaces is deleted. ``state["candidates"]``: [step, score], best first."""
+    """Save the model as a candidate if its periodic score is among the ``k`` best so far (ties:
+    the earlier stays). ``state["candidates"]``: [step, score], best first. The file of the one
+    it displaces stays until a checkpoint has written the state that no longer lists it
+    (:func:`_prune_candidates`)."""
     cands = state.setdefault("candidates", [])
     if len(cands) >= k and sc <= cands[-1][1]:
         return
@@ -439,44 +452,66 @@ def _keep_candidate(model, run_dir: Path, state: dict, k: int, step: int, sc: fl
     _atomic_save(model, _candidate(run_dir, step))
     cands.append([step, sc])
     cands.sort(key=lambda c: -c[1])
-    for old, _ in cands[k:]:
-        _candidate(run_dir, old).unlink(missing_ok=True)
     del cands[k:]
 
 
-def choose_finalist(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict) -> dict | None:
-    """Run the kept candidates again on ``eval.finalist_seeds`` fresh validation seeds per
-    scenario (``FINALIST_SEED_BASE``: apart from the periodic evaluation's and ``compare``'s), in
-    the nominal world and fully randomised, and make the best by the mean of the two scores the
-    run's ``best_model.zip``. A periodic score is the best of ~20 noisy ones; a fresh one is not.
-    Returns what ``meta.json`` records (None with fewer than two candidates)."""
-    from sonarfollow.agents.ppo import PolicyAgent
-    from sonarfollow.envs.robustness import nominal_config, robust_config
-    from sonarfollow.export.actor import load_actor
-
-    cands = state.get("candidates", [])
-    kept = {_candidate(run_dir, step) for step, _ in cands}
-    for p in (run_dir / "candidates").glob("*.zip"):  # saved after the checkpoint a resume started from
+def _prune_candidates(run_dir: Path, state: dict) -> None:
+    """Delete the candidate files ``state`` does not list (displaced ones, and those a killed run
+    saved after the checkpoint its resume started from)."""
+    kept = {_candidate(run_dir, step) for step, _ in state.get("candidates", [])}
+    for p in (run_dir / "candidates").glob("*.zip"):
         if p not in kept:
             p.unlink()
-    if cfg.eval.finalists < 2 or len(cands) < 2:
-        return None
+
+
+WORLD_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate")
+WORLDS = ("nominal", "randomised")
+
+
+def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int, workers: int | None = None,
+                 progress: bool = True, desc: str = "") -> dict:
+    """The selection :func:`score` and :data:`WORLD_METRICS` of an agent on ``seeds`` per scenario
+    from ``seed_base``, in the nominal world (``env_cfg``'s randomisation off) and fully
+    randomised (``robust_config``), and ``both``: the mean of the two — by which training's
+    finalists are chosen and ``sonarfollow compare`` tables configs."""
+    from sonarfollow.envs.robustness import nominal_config
+
     nominal = nominal_config(env_cfg)
-    worlds = {"nominal": nominal, "randomised": robust_config(nominal)}
+    out = {}
+    for world in WORLDS:
+        eps = run_suite(agent_spec, nominal, seeds, workers, progress=progress, desc=f"{desc} {world}".strip(),
+                        robustness=world == "randomised", seed_base=seed_base)
+        s = summarise(eps, bootstrap=0)
+        out[world] = {"score": score(s), **{k: s[k] for k in WORLD_METRICS}}
+    out["both"] = {k: (out["nominal"][k] + out["randomised"][k]) / 2 for k in out["nominal"]}
+    return out
+
+
+def choose_finalist(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict,
+                    workers: int | None = None) -> dict | None:
+    """Run the kept candidates again on ``eval.finalist_seeds`` fresh validation seeds per
+    scenario (``FINALIST_SEED_BASE``: apart from the periodic evaluation's and ``compare``'s)
+    through :func:`score_worlds`, and make the best by the mean of the two worlds' scores the
+    run's ``best_model.zip``. A periodic best is the maximum of ~20 noisy scores; a fresh score
+    is not biased by that. Returns what ``meta.json`` records (None when ``eval.finalists`` is 1)."""
+    _prune_candidates(run_dir, state)
+    cands = []
+    for step, periodic in state.get("candidates", []):
+        if _candidate(run_dir, step).is_file():
+            cands.append((step, periodic))
+        else:
+            print(f"warning: finalist {_candidate(run_dir, step)} is missing; left out", file=sys.stderr)
+    if cfg.eval.finalists < 2 or not cands:
+        return None
     rows = []
-    for step, periodic in tqdm(cands, desc="finalists", leave=False):
-        agent = PolicyAgent(load_actor(_candidate(run_dir, step)))
-        row = {"step": step, "periodic_score": periodic}
-        for world, wcfg in worlds.items():
-            row[world] = score(summarise(run_suite_with(agent, wcfg, cfg.eval.finalist_seeds, FINALIST_SEED_BASE),
-                                         bootstrap=0))
-        row["score"] = (row["nominal"] + row["randomised"]) / 2
-        rows.append(row)
+    for step, periodic in cands:
+        worlds = score_worlds(str(_candidate(run_dir, step)), env_cfg, cfg.eval.finalist_seeds, FINALIST_SEED_BASE,
+                              workers, desc=f"finalist step {step}")
+        rows.append({"step": step, "periodic_score": periodic, "nominal": worlds["nominal"]["score"],
+                     "randomised": worlds["randomised"]["score"], "score": worlds["both"]["score"]})
     best = max(rows, key=lambda r: r["score"])  # ties: the better periodic score (listed first)
-    tmp = run_dir / "best_model.zip.tmp"
-    tmp.write_bytes(_candidate(run_dir, best["step"]).read_bytes())
-    os.replace(tmp, run_dir / "best_model.zip")
-    print(f"finalists ({cfg.eval.finalist_seeds} validation seeds x {len(nominal.episode.scenarios)} scenarios, "
+    _atomic_copy(_candidate(run_dir, best["step"]), run_dir / "best_model.zip")
+    print(f"finalists ({cfg.eval.finalist_seeds} validation seeds x {len(env_cfg.episode.scenarios)} scenarios, "
           f"nominal and randomised): " + ", ".join(f"step {r['step']} {r['score']:.3f}" for r in rows)
           + f"; kept step {best['step']}")
     return {"seeds": cfg.eval.finalist_seeds, "chosen_step": best["step"], "score": best["score"], "candidates": rows}
@@ -568,7 +603,7 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                     o2, a2 = collect_s_path(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
                     obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
                     loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
-                meta["bc"] = {"samples": len(obs), "final_mse": loss, "dagger_iterations": bc.dagger_iterations}
+                meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None, "dagger_iterations": bc.dagger_iterations}
                 print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
                       f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
         if ramps(cfg, env_cfg):  # before learn() resets the envs: their first episodes are drawn with it
@@ -591,11 +626,13 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         if cb is not None and hasattr(cb, "bar"):
             cb.bar.close()  # SB3 calls _on_training_end only when learn() returns
         venv.close()
-    finalists = choose_finalist(run_dir, cfg, env_cfg, state)
+    finalists = choose_finalist(run_dir, cfg, env_cfg, state, workers)
     meta.update(steps=model.num_timesteps, best_score=state.get("best_score"), best_step=state.get("best_step"),
                 curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start)
+    meta.update(selection="periodic", periodic_best_score=state.get("best_score"))
     if finalists is not None:  # the fresh score: the better one to compare seeds by
-        meta.update(finalists=finalists, best_step=finalists["chosen_step"], best_score=finalists["score"])
+        meta.update(selection="finalists", finalists=finalists, best_step=finalists["chosen_step"],
+                    best_score=finalists["score"])
     write_json(run_dir / "meta.json", meta)
     if final_eval:
         report(run_dir, env_cfg, cfg.eval.final_seeds, workers)

@@ -59,42 +59,70 @@ def test_the_periodic_evaluations_best_few_are_kept_as_candidates(tmp_path):
     for step, sc in [(0, 0.1), (1, 0.5), (2, 0.3), (3, 0.3), (4, 0.05), (5, 0.6)]:
         tr._keep_candidate(_Saves(f"m{step}"), tmp_path, state, 3, step, sc)
     assert state["candidates"] == [[5, 0.6], [1, 0.5], [2, 0.3]]  # the tie: the earlier stays
+    assert len(list((tmp_path / "candidates").iterdir())) == 5  # the displaced stay until a checkpoint's prune
+    tr._prune_candidates(tmp_path, state)
     assert sorted(p.name for p in (tmp_path / "candidates").iterdir()) == ["step_1.zip", "step_2.zip", "step_5.zip"]
     assert (tmp_path / "candidates" / "step_5.zip").read_text() == "m5"
 
 
 def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path, short_env, monkeypatch):
-    real = tr.run_suite_with
+    real = tr.run_suite
     calls = []
 
-    def spy(agent, env_cfg, seeds, base=tr.VALIDATION_SEED_BASE):
-        calls.append((base, seeds, env_cfg.randomization.enabled, env_cfg.randomization.nominal_prob))
-        return real(agent, env_cfg, seeds, base)
+    def spy(agent, env_cfg, seeds, *a, seed_base=None, robustness=False, **k):
+        calls.append((seed_base, seeds, robustness, env_cfg.randomization.enabled))
+        return real(agent, env_cfg, seeds, *a, seed_base=seed_base, robustness=robustness, **k)
 
-    monkeypatch.setattr(tr, "run_suite_with", spy)
+    monkeypatch.setattr(tr, "run_suite", spy)
     run = tr.train(overrides={**TINY, "env_config": short_env, "eval": {**TINY["eval"], "interval_steps": 256}},
-                   runs_dir=tmp_path / "runs", final_eval=False)
+                   runs_dir=tmp_path / "runs", final_eval=False, workers=1)
     meta = json.loads((run / "meta.json").read_text())
     fin = meta["finalists"]
-    assert fin["seeds"] == 1 and len(fin["candidates"]) == 2
+    assert meta["selection"] == "finalists" and fin["seeds"] == 1 and len(fin["candidates"]) == 2
     best = max(fin["candidates"], key=lambda r: r["score"])
     assert meta["best_step"] == fin["chosen_step"] == best["step"] and meta["best_score"] == best["score"]
     assert best["score"] == (best["nominal"] + best["randomised"]) / 2
     assert (run / "best_model.zip").read_bytes() == (run / "candidates" / f"step_{best['step']}.zip").read_bytes()
-    assert len(list((run / "candidates").iterdir())) == 2
-    finals = [c for c in calls if c[0] == tr.FINALIST_SEED_BASE]
-    assert len(finals) == 4 and {c[1] for c in finals} == {1}  # 2 candidates x (nominal, randomised), 1 seed
-    assert {c[2] for c in finals} == {False, True}
-    assert all(c[3] == 0.0 for c in finals if c[2])  # fully randomised, not the training mix
-    assert all(c[0] == tr.VALIDATION_SEED_BASE for c in calls if c not in finals)  # periodic: its own seeds
+    assert len(list((run / "candidates").iterdir())) == 2  # the displaced ones deleted
+    # 2 candidates x (nominal, randomised) on 1 fresh seed each, in the nominal world or randomised by the suite
+    assert calls == [(tr.FINALIST_SEED_BASE, 1, rob, False) for _ in range(2) for rob in (False, True)]
     # the fresh scores decide, not the periodic ones: the second candidate made the better
     fresh = iter([0.0, 0.0, 1.0, 1.0])
     monkeypatch.setattr(tr, "score", lambda summary: next(fresh))
     state = json.loads((run / "checkpoints" / "state.json").read_text())
     (first, _), (second, _) = state["candidates"]
-    assert tr.choose_finalist(run, *tr.load_configs(None, {**TINY, "env_config": short_env}), state)["chosen_step"] == second
+    chosen = tr.choose_finalist(run, *tr.load_configs(None, {**TINY, "env_config": short_env}), state, workers=1)
+    assert chosen["chosen_step"] == second
     assert (run / "best_model.zip").read_bytes() == (run / "candidates" / f"step_{second}.zip").read_bytes()
     assert (run / "best_model.zip").read_bytes() != (run / "candidates" / f"step_{first}.zip").read_bytes()
+
+
+def test_a_killed_run_resumes_with_its_candidates_files(tmp_path, short_env, monkeypatch):
+    """A candidate displaced after the last checkpoint keeps its file until the next one: the
+    state a resume starts from never lists a deleted file."""
+    real_save = tr._atomic_save
+    saved = []
+
+    def save_then_die(model, path):
+        if path.name == "latest.zip" and len(saved) >= 1:  # the second checkpoint never happens
+            raise KeyboardInterrupt
+        real_save(model, path)
+        if path.name == "latest.zip":
+            saved.append(path)
+
+    monkeypatch.setattr(tr, "_atomic_save", save_then_die)
+    over = {**TINY, "env_config": short_env, "total_timesteps": 1536, "checkpoint_interval_steps": 768,
+            "eval": {**TINY["eval"], "interval_steps": 256}}
+    with pytest.raises(KeyboardInterrupt):
+        tr.train(overrides=over, runs_dir=tmp_path / "runs", final_eval=False, workers=1)
+    monkeypatch.setattr(tr, "_atomic_save", real_save)
+    (run,) = list((tmp_path / "runs").iterdir())
+    state = json.loads((run / "checkpoints" / "state.json").read_text())
+    assert all((run / "candidates" / f"step_{s}.zip").is_file() for s, _ in state["candidates"])
+    tr.train(resume=run, final_eval=False, workers=1)
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["selection"] == "finalists" and (run / "candidates" / f"step_{meta['best_step']}.zip").is_file()
+    assert len(list((run / "candidates").iterdir())) == 2
 
 
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
