@@ -1,6 +1,6 @@
 # `sonarfollow run --config configs/run/three_seeds_mix.yaml`: three_seeds.yaml with the mix from the
 # first step (configs/train/ppo_mix.yaml: no ramp), the default training before the ramp. It
-# reproduces runs/final5, whose seed 2 is the shipped policy (README, Results).
+# reproduces runs/final5, whose seed 2 was the shipped policy until this round (README, Results).
 train_config: configs/train/ppo_mix.yaml
 env_config: null
 seeds: 20

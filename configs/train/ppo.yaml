@@ -1,12 +1,12 @@
 # PPO on SonarFollow-v0 (stable-baselines3). `sonarfollow train --config configs/train/ppo.yaml`
 schema_version: 2            # of this file's layout; run folders of older versions are migrated on --resume
 seed: 0                      # 0..399; every seed of the run derives from it
-total_timesteps: 2000000
+total_timesteps: 3000000       # 3.0 M (2.0 M: configs/train/ppo_2m.yaml; chosen on validation seeds, README Results)
 n_envs: 8                    # parallel envs (subprocesses spread over the cores)
 env_config: configs/env/randomized.yaml  # partial YAML over configs/env/default.yaml (null: the nominal world); randomised by default
 env_overrides:               # over env_config, for training only
   randomization: {nominal_prob: 0.25}  # a quarter of the episodes in the nominal world (the mix)
-nominal_ramp_steps: 1000000  # the randomisation phased in: nominal share 1 -> 0.25 over the first 1 M steps (0: the mix from the start)
+nominal_ramp_steps: 1500000  # the randomisation phased in: nominal share 1 -> 0.25 over the first 1.5 M steps (0: the mix from the start)
 policy:
   actor: [16, 16]            # exported to the Uno (<= 2 x 32, ReLU); 16x16 meets 16k cycles/inference
   critic: [64, 64]           # stays on the host

@@ -1,13 +1,14 @@
 train:
   schema_version: 2
-  seed: 2
-  total_timesteps: 2000000
+  seed: 4
+  total_timesteps: 3000000
   n_envs: 8
   vec_env: batched
   env_config: configs/env/randomized.yaml
   env_overrides:
     randomization:
       nominal_prob: 0.25
+  nominal_ramp_steps: 1500000
   policy:
     actor:
     - 16
@@ -41,6 +42,8 @@ train:
     interval_steps: 100000
     seeds: 6
     final_seeds: 20
+    finalists: 4
+    finalist_seeds: 20
   checkpoint_interval_steps: 100000
 env:
   schema_version: 2
