@@ -25,6 +25,9 @@ def ship(run_dir: str | Path) -> Path:
         if not (run / need).is_file():
             raise FileNotFoundError(f"{run}: not a training run folder (no {need})")
     meta = read_json(run / "meta.json")
+    final = meta.get("final")  # the run's own report: under the pipeline's stage names, as below
+    if final is not None:
+        final = {"baseline": final["s-path"], "evaluate": final["ppo"]}
     dest = DEFAULT_MODEL.parent
     dest.mkdir(parents=True, exist_ok=True)
     tmp = dest / "policy.zip.tmp"
@@ -32,7 +35,7 @@ def ship(run_dir: str | Path) -> Path:
     tmp.replace(DEFAULT_MODEL)
     record = {"source_run": str(run), "model": model.name, "commit": meta.get("commit"), "seed": meta.get("seed"),
               "train_seconds": meta.get("train_seconds"), "steps": meta.get("steps"),
-              "best_step": meta.get("best_step"), "final_suite": meta.get("final"),
+              "best_step": meta.get("best_step"), "final_suite": final,
               "config": yaml.safe_load((run / "config.yaml").read_text())}
     stages = run.parent / "stages.json"  # trained by `sonarfollow run`: its evaluations too
     if stages.is_file():

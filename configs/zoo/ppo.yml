@@ -7,7 +7,7 @@
 # behaviour-cloning warm start, which is this project's own (the Zoo has no such step).
 SonarFollow-v0:
   n_envs: 8                     # 8 envs x 512 steps per update
-  n_timesteps: 2000000
+  n_timesteps: 3000000
   policy: 'MlpPolicy'
   # The Uno's actor: 16x16 ReLU fits the int8 export (<= 2 x 32 ReLU) and ~16k cycles per
   # inference; the Zoo's default 64x64 tanh evaluates as a float policy but cannot be exported.

@@ -168,12 +168,16 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     from sonarfollow.export import ship as shipping
 
     run = tr.train(overrides={**TINY, "env_config": short_env}, runs_dir=tmp_path / "runs", final_eval=False)
+    meta = read_json(run / "meta.json")  # as the run's report leaves it
+    tr.write_json(run / "meta.json", {**meta, "final": {"ppo": {"in_band": 0.8}, "s-path": {"in_band": 0.1}}})
     monkeypatch.setattr(shipping, "DEFAULT_MODEL", tmp_path / "shipped" / "policy.zip")
     monkeypatch.setattr(shipping, "GENERATED_DIR", tmp_path / "generated")
     shipping.ship(run)
     strict_loads((tmp_path / "shipped" / "record.json").read_text())  # what jq or JSON.parse take
     record = read_json(tmp_path / "shipped" / "record.json")
     assert record["seed"] == 0 and record["steps"] >= 1024 and record["config"]["train"]["n_envs"] == 2
+    # the run's own suite figures under the pipeline's stage names, whichever made the run
+    assert record["final_suite"] == {"baseline": {"in_band": 0.1}, "evaluate": {"in_band": 0.8}}
     assert (tmp_path / "shipped" / "policy.zip").read_bytes() == (run / "best_model.zip").read_bytes()
     # the training world travels with it (QAT fine-tunes in it)
     assert (tmp_path / "shipped" / "config.yaml").read_bytes() == (run / "config.yaml").read_bytes()
