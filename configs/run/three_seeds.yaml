@@ -16,5 +16,5 @@ quick:
     n_envs: 2
     ppo: {n_steps: 512, batch_size: 256, n_epochs: 2}
     behaviour_cloning: {episodes: 7, epochs: 5, dagger_iterations: 1, critic_warmup_steps: 0}
-    eval: {interval_steps: 100000, seeds: 1, final_seeds: 1}
+    eval: {interval_steps: 100000, seeds: 1, final_seeds: 1, finalists: 1}
     checkpoint_interval_steps: 100000
