@@ -36,8 +36,8 @@ from tqdm import tqdm
 
 from sonarfollow.agents.children import EnvInChild
 from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
-from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table, run_suite,
-                                         summarise, write_results)
+from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table,
+                                         run_suite, summarise, write_results)
 from sonarfollow.envs import ENV_ID
 from sonarfollow.jsonio import read_json, write_json
 from sonarfollow.config import CONFIG_DIR, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
@@ -248,7 +248,6 @@ def new_run_dir(runs_dir: Path, name: str) -> Path:
         except FileExistsError:
             continue
     raise FileExistsError(f"{runs_dir}: 999 run folders named {name}[__k] exist already")
-
 
 
 SCORE_FORMULA = "in band − lost − 2·collisions − RMS [m]"
@@ -603,7 +602,8 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                     o2, a2 = collect_s_path(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
                     obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
                     loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
-                meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None, "dagger_iterations": bc.dagger_iterations}
+                meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None,
+                              "dagger_iterations": bc.dagger_iterations}
                 print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
                       f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
         if ramps(cfg, env_cfg):  # before learn() resets the envs: their first episodes are drawn with it
