@@ -627,8 +627,8 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
             cb.bar.close()  # SB3 calls _on_training_end only when learn() returns
         venv.close()
     finalists = choose_finalist(run_dir, cfg, env_cfg, state, workers)
-    meta.update(steps=model.num_timesteps, curve=state.get("curve", []), wall_seconds_last_session=time.time() - t_start,
-                selection="periodic", periodic_best_score=state.get("best_score"),
+    meta.update(steps=model.num_timesteps, curve=state.get("curve", []),
+                wall_seconds_last_session=time.time() - t_start, selection="periodic", periodic_best_score=state.get("best_score"),
                 best_score=state.get("best_score"), best_step=state.get("best_step"))
     if finalists is not None:  # the fresh score: the better one to compare seeds by
         meta.update(selection="finalists", finalists=finalists, best_step=finalists["chosen_step"],
