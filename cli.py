@@ -69,6 +69,12 @@ def _compare(args) -> int:
     return main(args.groups, args.seeds, args.workers, args.out, args.env_config)
 
 
+def _int8_check(args) -> int:
+    from sonarfollow.agents.int8_check import main
+
+    return main(args.model, args.perturbations, args.seeds, args.workers, args.out, args.env_config, args.qat)
+
+
 def _ship(args) -> int:
     from sonarfollow.export.ship import ship
 
@@ -188,6 +194,17 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="write the results as JSON here")
     c.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (e.g. another observation)")
     c.set_defaults(func=_compare)
+
+    k = sub.add_parser("int8-check", help="int8 against float, next to how much a perturbation far below one int8 "
+                                          "step moves the float policy (validation seeds; exit 1 if int8 is worse)")
+    k.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
+    k.add_argument("--perturbations", type=int, default=4, help="perturbed float copies (default 4)")
+    k.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
+    k.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    k.add_argument("--out", default=None, help="write the results as JSON here")
+    k.add_argument("--env-config", default=None)
+    k.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
+    k.set_defaults(func=_int8_check)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
     s.add_argument("run", help="training run folder")

@@ -57,11 +57,13 @@ from sonarfollow.jsonio import write_json
 EVAL_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 2_000_000
 """Validation seeds, per scenario: + 0..49 the periodic evaluation during training, + 50..99 its
-finalists' (:func:`sonarfollow.agents.train.choose_finalist`), + 100.. ``sonarfollow compare``."""
+finalists' (:func:`sonarfollow.agents.train.choose_finalist`), + 100..199 ``sonarfollow compare``,
++ 200.. ``sonarfollow int8-check``."""
 FINALIST_SEED_BASE = VALIDATION_SEED_BASE + 50
 COMPARE_SEED_BASE = VALIDATION_SEED_BASE + 100
+FLOOR_SEED_BASE = VALIDATION_SEED_BASE + 200
 DEFAULT_SEEDS = 20
-"""Seeds per scenario of the final suite (7 scenarios: 140 episodes)."""
+"""Seeds per scenario of the final suite (9 scenarios: 180 episodes)."""
 LOST_AFTER_S = 2.0
 LOSS_MIN_PERIODS = 3
 """A run of missing leader echoes this long (0.18 s) is a loss; shorter is a dropout."""

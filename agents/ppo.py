@@ -17,9 +17,13 @@ class PolicyAgent:
         self.name = name
 
     @classmethod
-    def load(cls, spec: str | Path | None = None, **_) -> "PolicyAgent":
+    def load(cls, spec: str | Path | None = None, perturb: tuple[float, int] | None = None, **_) -> "PolicyAgent":
+        """``perturb`` (relative size, seed): the actor :meth:`~ActorMLP.perturbed` so."""
         path = resolve_model(spec)
-        return cls(load_actor(path), name=f"ppo:{path}")
+        actor = load_actor(path)
+        if perturb is not None:
+            actor = actor.perturbed(*perturb)
+        return cls(actor, name=f"ppo:{path}" + (f" perturbed {perturb[0]:g} seed {perturb[1]}" if perturb else ""))
 
     def reset(self) -> None:
         pass

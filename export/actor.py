@@ -62,6 +62,18 @@ class ActorMLP:
     def act(self, obs: np.ndarray) -> np.ndarray:
         return np.clip(self.forward(obs), -1.0, 1.0)
 
+    def perturbed(self, rel: float, seed: int) -> "ActorMLP":
+        """A copy with every weight and bias multiplied by ``1 + rel·N(0, 1)`` (seeded): at
+        ``rel`` = 1e-3 far below one int8 step (~1/127 of a row's largest weight), to measure how
+        much the closed loop moves for a change that is not quantisation's
+        (agents/int8_check.py)."""
+        if not (isinstance(rel, (int, float)) and 0 <= rel < 1):
+            raise ValueError(f"a relative perturbation is in [0, 1), got {rel!r}")
+        rng = np.random.default_rng(seed)
+        scale = lambda a: (a * (1.0 + rel * rng.standard_normal(a.shape))).astype(np.float32)  # noqa: E731
+        ws = [scale(w) for w in self.weights]
+        return ActorMLP(ws, [scale(b) for b in self.biases], self.activation, self.source, self.obs_norm)
+
     def digest(self) -> str:
         h = hashlib.sha256()
         for w, b in zip(self.weights, self.biases):

@@ -1,0 +1,119 @@
+"""``sonarfollow int8-check``: is the int8 policy as good as the float one, measured against the
+closed loop's own sensitivity?
+
+The suite's figures are those of a chaotic closed loop: any change to a policy, however small,
+moves trajectories, and with them whether a leader crossing far ahead is met or missed. So
+"int8 within x % of float" only means something next to what a change that is *not*
+quantisation does. This check runs, on validation seeds apart from everything else
+(:data:`~sonarfollow.agents.evaluate.FLOOR_SEED_BASE`), in the nominal world and in seeded
+randomised worlds:
+
+* the float policy;
+* its int8 model, quantised as the export does (the integer reference; the firmware computes
+  the same integers);
+* ``perturbations`` copies of the float policy with every weight and bias scaled by
+  ``1 + 10⁻³·N(0, 1)`` (:meth:`~sonarfollow.export.actor.ActorMLP.perturbed`), a change about a
+  tenth of one int8 step.
+
+The floor of a metric is the largest change of it among the perturbed copies. int8 passes a
+metric when it is not *worse* than float by more than the floor (better is no failure).
+Measured on the five default-budget seeds (README, "How good int8 is"): the perturbed copies
+move the RMS gap error by up to 12 %, the time in band by up to 0.9 points.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, run_suite, summarise
+from sonarfollow.envs.config import ConfigError, load_env_config
+from sonarfollow.jsonio import write_json
+
+PERTURBATION = 1e-3
+"""Relative size of the float policy's perturbations."""
+CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_rate": (1, "points"),
+           "lost_rate": (1, "points")}
+"""Metric → (the sign of a change for the worse, how a change is measured)."""
+WORLDS = {"nominal": False, "randomised": True}
+
+
+def change(metric: str, value: float, reference: float) -> float:
+    """``value`` against ``reference``: relative (RMS: 0.05 = 5 % more) or in points (rates)."""
+    if CHECKED[metric][1] == "relative":
+        return value / reference - 1.0 if reference > 0 else float(value > 0)
+    return value - reference
+
+
+def verdict(summaries: dict[str, dict[str, float]]) -> dict[str, dict]:
+    """Per checked metric: float, int8, int8's change, the perturbed copies' changes, the floor
+    (their largest magnitude) and whether int8 passes. ``summaries``: ``float``, ``int8`` and
+    one or more ``perturbed …`` entries, each a :func:`~sonarfollow.agents.evaluate.summarise`."""
+    base = summaries["float"]
+    perturbed = [s for name, s in summaries.items() if name.startswith("perturbed")]
+    if not perturbed:
+        raise ValueError("int8-check: no perturbed float policy to measure the floor with")
+    out = {}
+    for m, (worse, _) in CHECKED.items():
+        d8 = change(m, summaries["int8"][m], base[m])
+        dp = [change(m, s[m], base[m]) for s in perturbed]
+        floor = max(abs(d) for d in dp)
+        out[m] = {"float": float(base[m]), "int8": float(summaries["int8"][m]), "int8_change": float(d8),
+                  "perturbed_changes": [float(d) for d in dp], "floor": float(floor), "passes": bool(worse * d8 <= floor)}
+    return out
+
+
+def check(model: str | Path | None, perturbations: int = 4, seeds: int = 20, workers: int | None = None,
+          env_config: str | None = None, qat: bool | str | None = None, progress: bool = True) -> dict:
+    """{world: {metric: verdict}} for ``model`` (a run folder or .zip; None: the shipped
+    policy), each world on ``seeds`` validation seeds per scenario."""
+    from sonarfollow.export.actor import fold_normalisation, load_actor, resolve_model
+    from sonarfollow.export.export import quantize_model
+
+    if isinstance(perturbations, bool) or not isinstance(perturbations, int) or not 1 <= perturbations <= 20:
+        raise ConfigError(f"int8-check: perturbations must be an integer in 1..20, got {perturbations!r}")
+    env_cfg = load_env_config(env_config)
+    path = resolve_model(model)
+    q = quantize_model(fold_normalisation(load_actor(path)), env_cfg, path, qat)[0]  # once, for both worlds
+    agents = {"float": (str(path), {}), "int8": (f"int8:{path}", {"quant_model": q})}
+    agents |= {f"perturbed {k}": (str(path), {"perturb": (PERTURBATION, k)}) for k in range(1, perturbations + 1)}
+    out = {}
+    for world, randomised in WORLDS.items():
+        summaries = {name: summarise(run_suite(spec, env_cfg, seeds, workers, kw, progress, f"{world}: {name}",
+                                               robustness=randomised, seed_base=FLOOR_SEED_BASE))
+                     for name, (spec, kw) in agents.items()}
+        out[world] = verdict(summaries)
+    return out
+
+
+def _cell(metric: str, v: float) -> str:
+    return f"{v:.3f} m" if metric == "rms_gap_m" else f"{100 * v:.1f} %"
+
+
+def _delta(metric: str, d: float) -> str:
+    return f"{100 * d:+.1f} %" if CHECKED[metric][1] == "relative" else f"{100 * d:+.1f} pt"
+
+
+def table(results: dict) -> str:
+    lines = ["| world | metric | float | int8 | int8 − float | perturbed float − float | floor | int8 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for world, metrics in results.items():
+        for m, v in metrics.items():
+            dp = ", ".join(_delta(m, d) for d in v["perturbed_changes"])
+            lines.append(f"| {world} | {m} | {_cell(m, v['float'])} | {_cell(m, v['int8'])} | "
+                         f"{_delta(m, v['int8_change'])} | {dp} | {_delta(m, v['floor'])[1:]} | "
+                         f"{'ok' if v['passes'] else '**worse**'} |")
+    return "\n".join(lines)
+
+
+def main(model: str | None, perturbations: int, seeds: int, workers: int | None, out: str | None,
+         env_config: str | None = None, qat: str | None = None) -> int:
+    """Print the table (and write the JSON to ``out``); exit status 1 when int8 is worse than
+    float beyond the floor on any metric in any world."""
+    results = check(model, perturbations, seeds, workers, env_config, qat)
+    print(table(results))
+    failed = [f"{w} {m}" for w, ms in results.items() for m, v in ms.items() if not v["passes"]]
+    print("int8 is within the floor everywhere" if not failed else f"int8 is worse than the floor: {', '.join(failed)}")
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        write_json(out, results)
+    return 1 if failed else 0
