@@ -198,7 +198,7 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("int8-check", help="int8 against float, next to how much a perturbation far below one int8 "
                                           "step moves the float policy (validation seeds; exit 1 if int8 is worse)")
     k.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
-    k.add_argument("--perturbations", type=int, default=4, help="perturbed float copies (default 4)")
+    k.add_argument("--perturbations", type=int, default=6, help="perturbed float copies (default 6)")
     k.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
     k.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     k.add_argument("--out", default=None, help="write the results as JSON here")

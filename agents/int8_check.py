@@ -15,15 +15,21 @@ randomised worlds:
   ``1 + 10⁻³·N(0, 1)`` (:meth:`~sonarfollow.export.actor.ActorMLP.perturbed`), a change about a
   tenth of one int8 step.
 
-The floor of a metric is the largest change of it among the perturbed copies. int8 passes a
-metric when it is not *worse* than float by more than the floor (better is no failure).
-Measured on the five default-budget seeds (README, "How good int8 is"): the perturbed copies
-move the RMS gap error by up to 12 %, the time in band by up to 0.9 points.
+A metric's **floor** is three times the root-mean-square change of it among the perturbed copies
+(and, for the episode rates — collisions, lost —, at least one episode): int8 fails a metric when
+it is *worse* than float by more than that (better is no failure). Three times the RMS of six
+copies: a change of the copies' own kind fails a given metric about once in a hundred
+(Student's t, 6 degrees of freedom); the largest of four copies, the first rule tried, would
+have failed one of the eight metrics in about half the checks. Measured on the five default-budget
+seeds (README, "How good int8 is"): the perturbed copies move the RMS gap error by up to 15 %,
+the time in band by up to 2.7 points.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+import numpy as np
 
 from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, run_suite, summarise
 from sonarfollow.envs.config import ConfigError, load_env_config
@@ -31,9 +37,11 @@ from sonarfollow.jsonio import write_json
 
 PERTURBATION = 1e-3
 """Relative size of the float policy's perturbations."""
-CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_rate": (1, "points"),
-           "lost_rate": (1, "points")}
-"""Metric → (the sign of a change for the worse, how a change is measured)."""
+FLOOR_SIGMAS = 3.0
+CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_rate": (1, "episodes"),
+           "lost_rate": (1, "episodes")}
+"""Metric → (the sign of a change for the worse, how a change is measured: relative to float, in
+points, or in points with one episode the least floor)."""
 WORLDS = {"nominal": False, "randomised": True}
 
 
@@ -46,23 +54,25 @@ def change(metric: str, value: float, reference: float) -> float:
 
 def verdict(summaries: dict[str, dict[str, float]]) -> dict[str, dict]:
     """Per checked metric: float, int8, int8's change, the perturbed copies' changes, the floor
-    (their largest magnitude) and whether int8 passes. ``summaries``: ``float``, ``int8`` and
-    one or more ``perturbed …`` entries, each a :func:`~sonarfollow.agents.evaluate.summarise`."""
+    and whether int8 passes. ``summaries``: ``float``, ``int8`` and one or more ``perturbed …``
+    entries, each a :func:`~sonarfollow.agents.evaluate.summarise` (with its ``episodes``)."""
     base = summaries["float"]
     perturbed = [s for name, s in summaries.items() if name.startswith("perturbed")]
     if not perturbed:
         raise ValueError("int8-check: no perturbed float policy to measure the floor with")
     out = {}
-    for m, (worse, _) in CHECKED.items():
+    for m, (worse, unit) in CHECKED.items():
         d8 = change(m, summaries["int8"][m], base[m])
-        dp = [change(m, s[m], base[m]) for s in perturbed]
-        floor = max(abs(d) for d in dp)
+        dp = np.array([change(m, s[m], base[m]) for s in perturbed], dtype=float)
+        floor = FLOOR_SIGMAS * float(np.sqrt(np.mean(dp ** 2)))
+        if unit == "episodes":
+            floor = max(floor, 1.0 / base["episodes"])
         out[m] = {"float": float(base[m]), "int8": float(summaries["int8"][m]), "int8_change": float(d8),
-                  "perturbed_changes": [float(d) for d in dp], "floor": float(floor), "passes": bool(worse * d8 <= floor)}
+                  "perturbed_changes": dp.tolist(), "floor": floor, "passes": bool(worse * d8 <= floor + 1e-12)}
     return out
 
 
-def check(model: str | Path | None, perturbations: int = 4, seeds: int = 20, workers: int | None = None,
+def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, workers: int | None = None,
           env_config: str | None = None, qat: bool | str | None = None, progress: bool = True) -> dict:
     """{world: {metric: verdict}} for ``model`` (a run folder or .zip; None: the shipped
     policy), each world on ``seeds`` validation seeds per scenario."""
@@ -79,7 +89,7 @@ def check(model: str | Path | None, perturbations: int = 4, seeds: int = 20, wor
     out = {}
     for world, randomised in WORLDS.items():
         summaries = {name: summarise(run_suite(spec, env_cfg, seeds, workers, kw, progress, f"{world}: {name}",
-                                               robustness=randomised, seed_base=FLOOR_SEED_BASE))
+                                               robustness=randomised, seed_base=FLOOR_SEED_BASE), bootstrap=0)
                      for name, (spec, kw) in agents.items()}
         out[world] = verdict(summaries)
     return out

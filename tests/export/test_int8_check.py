@@ -27,18 +27,23 @@ def test_a_perturbed_actor_is_seeded_small_and_leaves_the_original_alone():
         actor.perturbed(1.5, 0)
 
 
-def _s(rms, band, coll=0.0, lost=0.0):
-    return {"rms_gap_m": rms, "in_band": band, "collision_rate": coll, "lost_rate": lost}
+def _s(rms, band, coll=0.0, lost=0.0, episodes=180):
+    return {"rms_gap_m": rms, "in_band": band, "collision_rate": coll, "lost_rate": lost, "episodes": episodes}
 
 
 def test_the_verdict_fails_only_what_is_worse_than_the_floor():
-    v = verdict({"float": _s(0.100, 0.80, 0.0, 0.05), "int8": _s(0.104, 0.78, 0.0, 0.02),
-                 "perturbed 1": _s(0.097, 0.79, 0.0, 0.06), "perturbed 2": _s(0.102, 0.805, 0.0, 0.05)})
+    one = 1 / 180
+    v = verdict({"float": _s(0.100, 0.800, 0.0, 0.05), "int8": _s(0.104, 0.780, 2 * one, 0.02),
+                 "perturbed 1": _s(0.101, 0.805, 0.0, 0.05), "perturbed 2": _s(0.099, 0.795, 0.0, 0.05)})
     assert v["rms_gap_m"]["floor"] == pytest.approx(0.03) and v["rms_gap_m"]["int8_change"] == pytest.approx(0.04)
-    assert not v["rms_gap_m"]["passes"]  # 4 % worse, the copies moved at most 3 %
-    assert not v["in_band"]["passes"]  # 2 points fewer; the copies moved 1
+    assert not v["rms_gap_m"]["passes"]  # 4 % worse; the copies moved ±1 %: floor 3 %
+    assert v["in_band"]["floor"] == pytest.approx(0.015) and not v["in_band"]["passes"]  # 2 points fewer
     assert v["lost_rate"]["passes"]  # better than float: no failure, however far
-    assert v["collision_rate"]["passes"] and v["collision_rate"]["floor"] == 0.0
+    # the copies never collided: the floor is one episode, and int8 collided in two
+    assert v["collision_rate"]["floor"] == pytest.approx(one) and not v["collision_rate"]["passes"]
+    within = verdict({"float": _s(0.100, 0.800), "int8": _s(0.1025, 0.790, one, one),
+                      "perturbed 1": _s(0.101, 0.805), "perturbed 2": _s(0.099, 0.795)})
+    assert all(m["passes"] for m in within.values())
     better = verdict({"float": _s(0.1, 0.8), "int8": _s(0.05, 0.9), "perturbed 1": _s(0.1, 0.8)})
     assert all(m["passes"] for m in better.values())
     with pytest.raises(ValueError, match="no perturbed"):
