@@ -140,8 +140,9 @@ def quantize_model(actor: ActorMLP, env_cfg, model_path: Path | None = None, qat
         return quantize(actor, spec, calib), calib, None
     train_env = training_env_config(model_path, env_cfg)
     q, res = quantize_with_qat(actor, spec, train_env, log=log)
-    record = {"train_env_randomized": bool(train_env.randomization.enabled), "best_round": res.best_round,
-              "rounds": res.history, "config": res.config, "tuned_actor_digest": res.actor.digest()}
+    record = {"train_env_randomized": bool(train_env.randomization.enabled), "variant": res.variant,
+              "selection": res.selection, "best_round": res.best_round, "rounds": res.history,
+              "config": res.config, "tuned_actor_digest": res.actor.digest()}
     return q, calibration_observations(actor, env_cfg), record
 
 

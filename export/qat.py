@@ -29,6 +29,10 @@ policy:
   they are fitted (its on-policy duty error); the best round wins, round 0 being plain PTQ with
   the same clip points and calibrated in the same (training) world, so QAT never returns a
   model worse than that PTQ by that measure (``int8-ptq`` calibrates in the evaluation world).
+* A second fine-tuning also fits the policy's **no-echo fixed points** (``search_states``,
+  :func:`search_schedules`): what it drives when the leader is gone and only its memory and
+  previous duty still move. The export runs both and keeps the one whose int8 policy drives
+  best in closed loop (:func:`quantize_with_qat`, :func:`closed_loop_quality`).
 
 Deterministic: seeded from one seed, float64, torch on one thread.
 """
@@ -41,13 +45,19 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.contract import PWM_MAX, ObservationSpec
+from sonarfollow.contract import NO_ECHO, PWM_MAX, InputState, ObservationSpec
 from sonarfollow.export.actor import ActorMLP, ModelError, check_architecture
 from sonarfollow.export.quantize import ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize, rollout_observations
 
 QAT_SEED_BASE = 920_000
 """DAgger rollouts: round r, scenario i, episode k on ``QAT_SEED_BASE + 10,000·r + 100·i + k``
 (below the suite's 1,000,000, above training's and calibration's seeds)."""
+SELECT_SEED_BASE = 975_000
+"""The closed-loop choice between the fine-tunings: scenario i, episode k on ``975,000 + 100·i + k``."""
+SELECT_MARGIN = 0.05
+"""How much better (in :func:`closed_loop_quality`) the no-echo fine-tuning must drive to be
+kept instead of plain distillation: the choice's own noise, measured on the shipped policy, whose
+no-echo fit scored 0.04 above plain distillation on these seeds and 0.05 below it on 90 others."""
 HELD_OUT_SEED_BASE = 980_000
 """Held-out rollouts for the reported duty error (:func:`rollout_duty_error`)."""
 DEFAULT_QAT = True
@@ -76,24 +86,38 @@ class QATConfig:
     seed: int = 0
     max_rows: int = 200_000
     """Observations kept at most (the oldest float-policy rows stay; later rounds subsample)."""
+    search_states: bool = False
+    """Fit and score the lost leader's states too (:func:`search_schedules`): the float policy's
+    no-echo fixed points and each round's int8 policy's own join the data, and a round's score
+    is its on-policy mean squared duty error plus that of its no-echo fixed points against the
+    float policy's (each driving on its own previous duty). Off for one fine-tuning; the
+    export's :func:`quantize_with_qat` runs it as its second variant."""
+    search_weight: int = 16
+    """How many times each no-echo row enters the fit."""
+    select_episodes: int = 10
+    """Per scenario, the closed-loop episodes that choose between the two fine-tunings
+    (:func:`quantize_with_qat`; 0: the plain one alone). At most 99."""
     search_clip_points: bool = False
     """After each fit, search the clip points again for the fine-tuned weights against the
     trained policy's duty (export/scale_search.py with ``target``)."""
 
     def __post_init__(self):
-        for name in ("rounds", "episodes_per_scenario", "epochs", "batch_size", "max_rows"):
+        for name in ("rounds", "episodes_per_scenario", "epochs", "batch_size", "max_rows", "search_weight",
+                     "select_episodes"):
             v = getattr(self, name)
-            lo = 0 if name == "rounds" else 1
+            lo = 0 if name in ("rounds", "select_episodes") else 1
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"QAT {name} must be an integer ≥ {lo}, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"QAT seed must be a non-negative integer, got {self.seed!r}")
-        if not isinstance(self.search_clip_points, bool):
-            raise ValueError(f"QAT search_clip_points must be true or false, got {self.search_clip_points!r}")
+        for name in ("search_states", "search_clip_points"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"QAT {name} must be true or false, got {getattr(self, name)!r}")
         if self.rounds > (HELD_OUT_SEED_BASE - QAT_SEED_BASE) // 10_000 - 1:
             raise ValueError(f"QAT rounds must be at most 5 (their seeds reach the held-out ones), got {self.rounds}")
-        if self.episodes_per_scenario > 99:
-            raise ValueError(f"QAT episodes_per_scenario must be at most 99, got {self.episodes_per_scenario}")
+        for name in ("episodes_per_scenario", "select_episodes"):
+            if getattr(self, name) > 99:
+                raise ValueError(f"QAT {name} must be at most 99, got {getattr(self, name)}")
         lr = self.learning_rate
         if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not 0 < lr <= 1:
             raise ValueError(f"QAT learning_rate must be in (0, 1], got {lr!r}")
@@ -230,6 +254,70 @@ def rollout_duty_error(actor: ActorMLP, q: QuantModel, env_cfg, episodes_per_sce
     return duty_error(actor, q, rollout_observations(int8_policy(q), env_cfg, seed_base, episodes_per_scenario))
 
 
+# -- data: the lost leader's states ------------------------------------------------------------
+SEARCH_HOLD_PERIODS = 10
+"""Periods a search sequence holds its last echo pair before the echoes stop (fills the history
+and lets the previous duty settle to what the policy drives there)."""
+SEARCH_TAIL_PERIODS = 20
+"""Periods a search sequence runs past the saturation of ``since_echo`` (its fixed point)."""
+
+
+def search_schedules(spec: ObservationSpec, calib_obs: np.ndarray, levels: int = 4,
+                     lead: int = 10) -> list[list[tuple[int, int]]]:
+    """Reading-pair sequences of a leader lost: hold a last echo pair, stop echoing (on one
+    side ``lead`` periods before the other, or on both at once), then no echo until the memory
+    saturates and past it. The last echoes are ``levels`` quantiles of the echo ticks in
+    ``calib_obs`` per side, and "never echoed"; every combination.
+
+    Why: with no echo the observation stops moving but for the memory and the previous duty, so
+    what the policy drives is the fixed point of ``duty → policy(…, duty)`` — one point of the
+    input space that decides where the robot searches for seconds. A small int8 error there
+    moves the fixed point and turns the search into another curve (measured: a policy whose
+    float search finds the leader in all 20 validation episodes of ``absent_then_appearing``
+    loses it in 15 in int8). These states are rare in rollouts, so :func:`qat_finetune` with
+    ``search_states`` fits them (their last :data:`SEARCH_TAIL_PERIODS`, past the memory's
+    saturation) and scores each round on them explicitly."""
+    mt = spec.max_ticks
+    ranges = [f for f in spec.features if f.kind == "RANGE" and f.lag == 0]
+    per_side = []
+    for side in (0, 1):
+        cols = [spec.index(f.name) for f in ranges if f.side == side]
+        ticks = np.rint(np.asarray(calib_obs)[:, cols].ravel() * mt) if cols else np.empty(0)
+        echoes = ticks[(ticks > NO_ECHO) & (ticks < mt)]
+        q = np.unique(np.rint(np.quantile(echoes, np.linspace(0.1, 0.9, levels)))).astype(int) if echoes.size else []
+        per_side.append([*map(int, q), mt])
+    out = []
+    tail = spec.memory_periods + SEARCH_TAIL_PERIODS
+    for tl in per_side[0]:
+        for tr in per_side[1]:
+            leads = [(tl, tr)]
+            if tl < mt and tr < mt:  # or one side keeps its echo a little longer
+                leads += [(tl, NO_ECHO), (NO_ECHO, tr)]
+            for pair in leads:
+                out.append([(tl, tr)] * SEARCH_HOLD_PERIODS + [pair] * lead + [(NO_ECHO, NO_ECHO)] * tail)
+    return [[(t if t < mt else NO_ECHO, u if u < mt else NO_ECHO) for t, u in seq] for seq in out]
+
+
+def search_rollout(policy, spec: ObservationSpec, schedules: list[list[tuple[int, int]]]) -> tuple[np.ndarray, np.ndarray]:
+    """``policy`` (batch of obs → duties) driving the firmware's input state machine through each
+    schedule (all of one length), its previous duty fed back as the env does: observations
+    (T, S, n) and duties (T, S, 2), period by period."""
+    if len({len(sc) for sc in schedules}) != 1:
+        raise ValueError("search schedules must all have the same length")
+    states = [InputState(spec) for _ in schedules]
+    obs_all, act_all = [], []
+    for k in range(len(schedules[0])):
+        for st, sc in zip(states, schedules):
+            st.push(sc[k])
+        obs = np.stack([st.observation() for st in states])
+        act = np.asarray(policy(obs), np.float64)
+        for st, a in zip(states, act):
+            st.set_prev(float(a[0]), float(a[1]))
+        obs_all.append(obs)
+        act_all.append(act)
+    return np.stack(obs_all).astype(np.float32), np.stack(act_all)
+
+
 # -- the fine-tuning ---------------------------------------------------------------------------
 @dataclass
 class QATResult:
@@ -241,6 +329,15 @@ class QATResult:
     """Per round: on-policy duty error of that round's int8 policy (mean squared, mean), rows."""
     best_round: int = 0
     config: dict = field(default_factory=dict)
+    variant: str = "distil"
+    """Which fine-tuning this is (:data:`VARIANTS`)."""
+    selection: dict = field(default_factory=dict)
+    """Per variant, its :func:`closed_loop_quality` (empty when there was no choice)."""
+
+
+VARIANTS = ("distil", "distil+search")
+"""The fine-tunings the export chooses between: DAgger distillation alone, and with the no-echo
+fixed points (``search_states``)."""
 
 
 def fit(fq: FakeQuantActor, obs: np.ndarray, target: np.ndarray, epochs: int, batch_size: int,
@@ -303,11 +400,16 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
             calib_obs = calibration_observations(actor, train_env_cfg)
         if act_max is None:
             act_max = search_clip_points(actor, spec, calib_obs)
-        if cfg.max_rows < len(calib_obs):
-            raise ValueError(f"QAT max_rows {cfg.max_rows} is below the {len(calib_obs)} calibration rows it keeps")
         fq = FakeQuantActor(actor, spec, act_max)
         rng = np.random.default_rng(cfg.seed)
-        obs = np.asarray(calib_obs, np.float32)
+        schedules = search_schedules(spec, calib_obs) if cfg.search_states else []
+        base = np.asarray(calib_obs, np.float32)
+        if schedules:  # the float policy's search at its fixed points, weighted
+            search_obs, search_target = (a[-SEARCH_TAIL_PERIODS:] for a in search_rollout(actor.act, spec, schedules))
+            base = np.concatenate([base, *[search_obs.reshape(-1, spec.n)] * cfg.search_weight])
+        if cfg.max_rows < len(base):
+            raise ValueError(f"QAT max_rows {cfg.max_rows} is below the {len(base)} calibration and search rows it keeps")
+        obs = base
         best_q = fq.quantize(calib_obs)
         best = (np.inf, 0, fq.to_actor(), best_q, fq.act_max)
         history = []
@@ -318,19 +420,28 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
                                            cfg.episodes_per_scenario)
             e = duty_error(actor, q, visited)
             mse = float(np.mean((actor.act(visited) - forward_int(q, spec.ints_from_obs(visited)) / PWM_MAX) ** 2))
-            history.append({"round": r, "on_policy_mse": mse, "on_policy_mean": e["mean"],
-                            "on_policy_p99": e["p99"], "rows": int(len(obs))})
+            entry = {"round": r, "on_policy_mse": mse, "on_policy_mean": e["mean"], "on_policy_p99": e["p99"]}
+            score = mse
+            if schedules:  # the int8 policy's own search, on its own previous duty
+                s_obs, s_act = (a[-SEARCH_TAIL_PERIODS:] for a in
+                                search_rollout(lambda o: forward_int(q, spec.ints_from_obs(o)) / PWM_MAX, spec, schedules))
+                s_err = np.abs(s_act - search_target)
+                entry.update(search_mse=float(np.mean(s_err ** 2)), search_max=float(s_err.max()))
+                score += entry["search_mse"]
+                visited = np.concatenate([visited, *[s_obs.reshape(-1, spec.n)] * cfg.search_weight])
+            history.append({**entry, "score": score, "rows": int(len(obs))})
             if log:
-                log(f"QAT round {r}: on-policy duty error mean {e['mean']:.4f} p99 {e['p99']:.4f} "
-                    f"(mse {mse:.2e}), {len(obs)} rows")
-            if mse < best[0]:
-                best = (mse, r, fq.to_actor(), q, fq.act_max)
+                log(f"QAT round {r}: on-policy duty error mean {e['mean']:.4f} p99 {e['p99']:.4f} (mse {mse:.2e})"
+                    + (f", search mse {entry['search_mse']:.2e} max {entry['search_max']:.3f}" if schedules else "")
+                    + f", {len(obs)} rows")
+            if score < best[0]:
+                best = (score, r, fq.to_actor(), q, fq.act_max)
             if r == cfg.rounds:
                 break
             obs = np.concatenate([obs, visited])
             if len(obs) > cfg.max_rows:
-                keep = np.sort(rng.choice(len(obs) - len(calib_obs), cfg.max_rows - len(calib_obs), replace=False))
-                obs = np.concatenate([obs[:len(calib_obs)], obs[len(calib_obs):][keep]])
+                keep = np.sort(rng.choice(len(obs) - len(base), cfg.max_rows - len(base), replace=False))
+                obs = np.concatenate([obs[:len(base)], obs[len(base):][keep]])
             before, after = fit(fq, obs, actor.act(obs), cfg.epochs, cfg.batch_size, cfg.learning_rate,
                                 cfg.seed * 1000 + r)
             history[-1].update(fit_mse_before=before, fit_mse_after=after)
@@ -344,11 +455,75 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
     return QATResult(tuned, [np.asarray(m) for m in act_max], q_best, history, r_best, asdict(cfg))
 
 
+def closed_loop_quality(policy, env_cfg, seed_base: int = SELECT_SEED_BASE, episodes_per_scenario: int = 10) -> dict:
+    """``policy`` (obs → duty) driving every scenario of ``env_cfg`` (scenario i, episode k on
+    ``seed_base + 100·i + k``): the fraction of steps with the gap within the band, the fraction
+    with the leader echoed, the fraction of episodes with a collision, and ``quality`` = the
+    first two minus the third (higher is better)."""
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    env = SonarFollowEnv(env_cfg)
+    d_safe, band = env_cfg.reward.safety_distance_m, env_cfg.reward.band_m
+    steps = in_band = echoed = collided = episodes = 0
+    for i, sc in enumerate(env_cfg.episode.scenarios):
+        for k in range(episodes_per_scenario):
+            obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
+            done, hit = False, False
+            while not done:
+                obs, _, term, trunc, info = env.step(policy(obs))
+                done = term or trunc
+                steps += 1
+                in_band += abs(info["gap_m"] - d_safe) <= band
+                echoed += bool(info["leader_visible"])
+                hit |= bool(info["collision"])
+            collided += hit
+            episodes += 1
+    out = {"in_band": in_band / steps, "echoed": echoed / steps, "collisions": collided / episodes}
+    return {**out, "quality": out["in_band"] + out["echoed"] - out["collisions"]}
+
+
 def quantize_with_qat(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QATConfig | None = None,
                       log=None) -> tuple[QuantModel, QATResult]:
     """The export's QAT path: calibration rollouts and the clip-point search in the training
-    env config, then :func:`qat_finetune`. The returned model's digest is the *source* actor's
-    (what was trained), its weights the fine-tuned ones."""
-    res = qat_finetune(actor, spec, train_env_cfg, cfg, log=log)
+    env config; the two fine-tunings of :data:`VARIANTS` from them (:func:`qat_finetune`); and
+    the one whose int8 policy drives best in closed loop (:func:`closed_loop_quality` in the
+    training world on ``select_episodes`` episodes per scenario, seeds of
+    :data:`SELECT_SEED_BASE`): the no-echo fit when it is better by more than
+    :data:`SELECT_MARGIN`, else plain distillation. With ``select_episodes`` 0,
+    ``cfg`` as given alone. The returned model's digest is the *source* actor's (what was
+    trained), its weights the fine-tuned ones.
+
+    Why a closed-loop choice: neither fine-tuning is better for every policy, and what decides
+    is the closed loop, not the duty error. Measured on the five default-budget seeds
+    (README, "How good int8 is"): the no-echo fit makes one policy's ``absent_then_appearing``
+    lossless (15 of 20 validation episodes lost before) and costs two others 35 and 65 points
+    of loss there, although it brings their no-echo fixed points nearer float's; the choice
+    on these seeds takes it for the first and not for the two."""
+    from dataclasses import replace
+
+    from sonarfollow.export.quantize import calibration_observations
+    from sonarfollow.export.scale_search import search_clip_points
+
+    cfg = cfg or QATConfig()
+    if not cfg.select_episodes:
+        res = qat_finetune(actor, spec, train_env_cfg, cfg, log=log)
+        res.variant = "distil+search" if cfg.search_states else "distil"
+    else:
+        calib = calibration_observations(actor, train_env_cfg)
+        act_max = search_clip_points(actor, spec, calib)  # shared: both start from the same PTQ
+        results, quality = {}, {}
+        for name in VARIANTS:
+            res = qat_finetune(actor, spec, train_env_cfg, replace(cfg, search_states=name != "distil"),
+                               calib_obs=calib, act_max=act_max, log=log)
+            res.variant = name
+            results[name] = res
+            quality[name] = closed_loop_quality(int8_policy(res.q), train_env_cfg, SELECT_SEED_BASE,
+                                                cfg.select_episodes)
+            if log:
+                log(f"QAT {name}: closed-loop quality {quality[name]['quality']:.3f} ({quality[name]})")
+        gain = quality["distil+search"]["quality"] - quality["distil"]["quality"]
+        best = "distil+search" if gain > SELECT_MARGIN else "distil"
+        res = results[best]
+        res.selection = quality
     res.q.source_digest = actor.digest()
     return res.q, res

@@ -11,11 +11,12 @@ import yaml
 
 import sonarfollow
 
-from sonarfollow.contract import PWM_MAX, ObservationSpec
+from sonarfollow.contract import NO_ECHO, PWM_MAX, ObservationSpec
 from sonarfollow.envs.config import dump_env_config, load_env_config
 from sonarfollow.export.actor import ModelError
-from sonarfollow.export.qat import (FakeQuantActor, QATConfig, fit, qat_finetune, resolve_qat,
-                                    training_env_config)
+from sonarfollow.export.qat import (SEARCH_TAIL_PERIODS, FakeQuantActor, QATConfig, QATResult, closed_loop_quality,
+                                    fit, qat_finetune, quantize_with_qat, resolve_qat, search_rollout,
+                                    search_schedules, training_env_config)
 from sonarfollow.export.quantize import calibrate, forward_int, quantize
 
 from .conftest import N_OBS, random_actor
@@ -105,6 +106,108 @@ def test_qat_with_clip_point_search_returns_the_model_of_its_clip_points(small_a
     assert np.array_equal(forward_int(q, x), forward_int(res.q, x))
 
 
+def test_search_schedules_lose_the_leader_every_way(spec):
+    calib = spec.random_observations(2000, 4)
+    sch = search_schedules(spec, calib, levels=3)
+    assert len({len(sc) for sc in sch}) == 1
+    lasts = {sc[0] for sc in sch}
+    assert (NO_ECHO, NO_ECHO) in lasts  # never echoed
+    echoes = sorted({t for t, _ in lasts if t != NO_ECHO})
+    assert len(echoes) == 3 and all(0 < t < spec.max_ticks for t in echoes)
+    # both sides echoed last: also each side alone a little longer
+    assert len(sch) == 3 * 3 * 3 + 3 + 3 + 1
+    assert any(sc[10] == (sc[0][0], NO_ECHO) and sc[0][1] != NO_ECHO for sc in sch)
+    for sc in sch:  # silence until the memory saturates, and past it
+        assert all(p == (NO_ECHO, NO_ECHO) for p in sc[-(spec.memory_periods + SEARCH_TAIL_PERIODS):])
+
+
+def test_search_rollout_feeds_back_the_duty_through_the_firmware_state(spec):
+    pl, pr = spec.index("prev_duty_l"), spec.index("prev_duty_r")
+    sl, ll = spec.index("since_echo_l"), spec.index("last_range_l")
+    policy = lambda o: np.stack([0.5 * o[:, pl] + 0.2, 0.5 * o[:, pr] - 0.1], axis=1)  # noqa: E731
+    sch = [[(1000, 1200)] * 3 + [(NO_ECHO, NO_ECHO)] * (spec.memory_periods + 5)]
+    obs, act = search_rollout(policy, spec, sch)
+    assert obs.shape == (len(sch[0]), 1, spec.n) and act.shape == (len(sch[0]), 1, 2)
+    assert np.array_equal(obs[1:, 0, pl], act[:-1, 0, 0].astype(np.float32))  # the previous duty, fed back
+    since = np.rint(obs[:, 0, sl] * spec.memory_periods)
+    assert list(since[:3]) == [0, 0, 0] and list(since[3:8]) == [1, 2, 3, 4, 5] and since[-1] == spec.memory_periods
+    assert np.allclose(obs[:, 0, ll], 1000 / spec.max_ticks)  # the last echo, held
+    assert np.allclose(act[-1, 0], [0.4, -0.2], atol=1e-6)  # the recurrence's fixed point
+
+
+def test_qat_with_search_states_scores_its_no_echo_fixed_points(small_actor, spec, env_cfg):
+    from dataclasses import replace
+
+    cfg = replace(TINY, search_states=True, search_weight=2)
+    calib = spec.random_observations(500, 8)
+    res = qat_finetune(small_actor, spec, env_cfg, cfg, calib_obs=calib, act_max=calibrate(small_actor, calib))
+    n_sched = len(search_schedules(spec, calib))
+    assert res.history[0]["rows"] == len(calib) + 2 * n_sched * SEARCH_TAIL_PERIODS
+    for h in res.history:
+        assert h["score"] == pytest.approx(h["on_policy_mse"] + h["search_mse"])
+    assert res.best_round == int(np.argmin([h["score"] for h in res.history]))
+
+
+def test_quantize_with_qat_keeps_the_variant_that_drives_best(small_actor, spec, env_cfg, monkeypatch):
+    import sonarfollow.export.qat as qat_mod
+    import sonarfollow.export.quantize as quant_mod
+    import sonarfollow.export.scale_search as search_mod
+
+    calib = spec.random_observations(200, 2)
+    monkeypatch.setattr(quant_mod, "calibration_observations", lambda actor, env: calib)
+    monkeypatch.setattr(search_mod, "search_clip_points", lambda actor, spec, obs, **kw: calibrate(actor, obs))
+    monkeypatch.setattr(qat_mod, "int8_policy", lambda q: q)  # the "policy" scored is the model itself
+    seen = []
+
+    def finetune(actor, spec_, env, cfg, calib_obs=None, act_max=None, log=None):
+        seen.append((cfg.search_states, calib_obs is calib, act_max is not None))
+        q = quantize(actor, spec_, calib if calib_obs is None else calib_obs, act_max=act_max)
+        q.search_states = cfg.search_states  # tells the variants apart
+        return QATResult(actor, act_max, q)
+
+    monkeypatch.setattr(qat_mod, "qat_finetune", finetune)
+    m = qat_mod.SELECT_MARGIN
+    for qualities, want in (({False: 1.2, True: 1.5}, "distil+search"), ({False: 1.5, True: 1.2}, "distil"),
+                            ({False: 1.4, True: 1.4 + 0.9 * m}, "distil")):  # within the margin: plain distillation
+        seen.clear()
+        monkeypatch.setattr(qat_mod, "closed_loop_quality",
+                            lambda q, env, base, n, qs=qualities: {"quality": qs[q.search_states], "n": n})
+        q, res = quantize_with_qat(small_actor, spec, env_cfg, QATConfig(select_episodes=3))
+        assert res.variant == want and q.search_states == (want == "distil+search")
+        assert {k: v["quality"] for k, v in res.selection.items()} == {"distil": qualities[False],
+                                                                         "distil+search": qualities[True]}
+        assert seen == [(False, True, True), (True, True, True)]  # one calibration and clip search for both
+        assert res.q is q and q.source_digest == small_actor.digest()
+    seen.clear()
+    q, res = quantize_with_qat(small_actor, spec, env_cfg, QATConfig(select_episodes=0))
+    assert res.variant == "distil" and res.selection == {} and seen == [(False, False, False)]
+
+
+def test_closed_loop_quality_counts_as_the_evaluation_does(env_cfg):
+    from sonarfollow.agents.evaluate import run_episode
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    short = load_env_config(overrides={"episode": {"duration_s": 4.0, "scenarios": ["cruise", "absent_then_appearing"]}})
+    policy = lambda obs: np.array([0.45, 0.4], np.float32)  # noqa: E731
+    got = closed_loop_quality(policy, short, seed_base=5000, episodes_per_scenario=2)
+
+    class Agent:
+        def reset(self):
+            pass
+
+        def act(self, obs):
+            return policy(obs)
+
+    env = SonarFollowEnv(short)
+    eps = [run_episode(Agent(), env, sc, 5000 + 100 * i + k) for i, sc in enumerate(short.episode.scenarios)
+           for k in range(2)]
+    steps = sum(e.steps for e in eps)
+    assert got["in_band"] == pytest.approx(sum(e.in_band for e in eps) / steps)
+    assert got["echoed"] == pytest.approx(sum(e.echoed for e in eps) / steps)
+    assert got["collisions"] == pytest.approx(np.mean([e.collision for e in eps]))
+    assert 0 < got["echoed"] < 1 and got["quality"] == pytest.approx(got["in_band"] + got["echoed"] - got["collisions"])
+
+
 def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
     model = tmp_path / "best_model.zip"
     with pytest.warns(RuntimeWarning, match="no config.yaml beside it"):
@@ -120,7 +223,10 @@ def test_training_env_config_is_read_from_the_run_folder(tmp_path, env_cfg):
 
 @pytest.mark.parametrize("kw, match", [({"rounds": -1}, "rounds"), ({"epochs": 0}, "epochs"),
                                         ({"learning_rate": 0.0}, "learning_rate"), ({"batch_size": 2.5}, "batch_size"),
-                                        ({"seed": True}, "seed"), ({"search_clip_points": 1}, "search_clip_points")])
+                                        ({"seed": True}, "seed"), ({"search_clip_points": 1}, "search_clip_points"),
+                                        ({"search_states": "yes"}, "search_states"), ({"search_weight": 0}, "search_weight"),
+                                        ({"select_episodes": 100}, "select_episodes"),
+                                        ({"select_episodes": -1}, "select_episodes")])
 def test_bad_qat_config_is_refused_by_name(kw, match):
     with pytest.raises(ValueError, match=match):
         QATConfig(**kw)
