@@ -240,8 +240,10 @@ def main(model: str | None, out: str, fmt: str, env_config: str | None, qat: str
     print(f"wrote {out}/{HEADER_NAME} and policy.json: layers {' -> '.join(map(str, meta['sizes']))}, "
           f"{meta['flash_bytes']} B flash, {meta['sram_bytes']} B SRAM buffers")
     if meta["qat"] is not None:
-        print(f"quantisation-aware fine-tuning: best round {meta['qat']['best_round']} of "
-              f"{len(meta['qat']['rounds']) - 1}")
+        qat = meta["qat"]
+        chosen = ", ".join(f"{k} {v['quality']:.3f}" for k, v in qat["selection"].items())
+        print(f"quantisation-aware fine-tuning: {qat['variant']}, best round {qat['best_round']} of "
+              f"{len(qat['rounds']) - 1}" + (f" (closed-loop quality: {chosen})" if chosen else ""))
     print(f"float vs int8 duty error: rollouts ({er['n']}) max {er['max']:.4f} mean {er['mean']:.5f}; "
           f"random ({ed['n']}) max {ed['max']:.4f} mean {ed['mean']:.5f}")
     return 0
