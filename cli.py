@@ -199,10 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
                                           "step moves the float policy (validation seeds; exit 1 if int8 is worse)")
     k.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
     k.add_argument("--perturbations", type=int, default=6, help="perturbed float copies (default 6)")
-    k.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
+    k.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20, at most 100)")
     k.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     k.add_argument("--out", default=None, help="write the results as JSON here")
-    k.add_argument("--env-config", default=None)
+    k.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
     k.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
     k.set_defaults(func=_int8_check)
 

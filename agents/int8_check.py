@@ -12,8 +12,8 @@ randomised worlds:
 * its int8 model, quantised as the export does (the integer reference; the firmware computes
   the same integers);
 * ``perturbations`` copies of the float policy with every weight and bias scaled by
-  ``1 + 10⁻³·N(0, 1)`` (:meth:`~sonarfollow.export.actor.ActorMLP.perturbed`), a change about a
-  tenth of one int8 step.
+  ``1 + 10⁻³·N(0, 1)`` (:meth:`~sonarfollow.export.actor.ActorMLP.perturbed`): on a row's largest
+  weight about a tenth of one int8 step, on its smaller weights less.
 
 A metric's **floor** is three times the root-mean-square change of it among the perturbed copies
 (and, for the episode rates — collisions, lost —, at least one episode): int8 fails a metric when
@@ -21,18 +21,20 @@ it is *worse* than float by more than that (better is no failure). Three times t
 copies: a change of the copies' own kind fails a given metric about once in a hundred
 (Student's t, 6 degrees of freedom); the largest of four copies, the first rule tried, would
 have failed one of the eight metrics in about half the checks. Measured on the five default-budget
-seeds (README, "How good int8 is"): the perturbed copies move the RMS gap error by up to 15 %,
+seeds (README, "How good int8 is"): the perturbed copies move the RMS gap error by up to 17 %,
 the time in band by up to 2.7 points.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, run_suite, summarise
 from sonarfollow.envs.config import ConfigError, load_env_config
+from sonarfollow.envs.robustness import nominal_config
 from sonarfollow.jsonio import write_json
 
 PERTURBATION = 1e-3
@@ -43,13 +45,22 @@ CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_r
 """Metric → (the sign of a change for the worse, how a change is measured: relative to float, in
 points, or in points with one episode the least floor)."""
 WORLDS = {"nominal": False, "randomised": True}
+MAX_SEEDS = 100
+"""Seeds per scenario at most: the check's block of validation seeds (``FLOOR_SEED_BASE`` + 0..99)."""
 
 
 def change(metric: str, value: float, reference: float) -> float:
-    """``value`` against ``reference``: relative (RMS: 0.05 = 5 % more) or in points (rates)."""
+    """``value`` against ``reference``: relative (RMS: 0.05 = 5 % more) or in points (rates);
+    NaN when either is undefined (an RMS with the leader never in the beam)."""
+    if not (math.isfinite(value) and math.isfinite(reference)):
+        return math.nan
     if CHECKED[metric][1] == "relative":
         return value / reference - 1.0 if reference > 0 else float(value > 0)
     return value - reference
+
+
+def _defined(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
 
 
 def verdict(summaries: dict[str, dict[str, float]]) -> dict[str, dict]:
@@ -64,24 +75,31 @@ def verdict(summaries: dict[str, dict[str, float]]) -> dict[str, dict]:
     for m, (worse, unit) in CHECKED.items():
         d8 = change(m, summaries["int8"][m], base[m])
         dp = np.array([change(m, s[m], base[m]) for s in perturbed], dtype=float)
-        floor = FLOOR_SIGMAS * float(np.sqrt(np.mean(dp ** 2)))
+        known = dp[np.isfinite(dp)]  # a copy whose metric is undefined measures no floor
+        floor = FLOOR_SIGMAS * float(np.sqrt(np.mean(known ** 2))) if known.size else math.nan
         if unit == "episodes":
             floor = max(floor, 1.0 / base["episodes"])
-        out[m] = {"float": float(base[m]), "int8": float(summaries["int8"][m]), "int8_change": float(d8),
-                  "perturbed_changes": dp.tolist(), "floor": floor, "passes": bool(worse * d8 <= floor + 1e-12)}
+        # undefined (None) when int8's change or the floor is: neither a pass nor a failure
+        passes = bool(worse * d8 <= floor + 1e-12) if math.isfinite(d8) and math.isfinite(floor) else None
+        out[m] = {"float": _defined(base[m]), "int8": _defined(summaries["int8"][m]), "int8_change": _defined(d8),
+                  "perturbed_changes": [_defined(d) for d in dp], "floor": _defined(floor), "passes": passes}
     return out
 
 
 def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, workers: int | None = None,
           env_config: str | None = None, qat: bool | str | None = None, progress: bool = True) -> dict:
     """{world: {metric: verdict}} for ``model`` (a run folder or .zip; None: the shipped
-    policy), each world on ``seeds`` validation seeds per scenario."""
+    policy), each world on ``seeds`` validation seeds per scenario: the env config's world with its
+    randomisation off, and fully randomised."""
     from sonarfollow.export.actor import fold_normalisation, load_actor, resolve_model
     from sonarfollow.export.export import quantize_model
 
     if isinstance(perturbations, bool) or not isinstance(perturbations, int) or not 1 <= perturbations <= 20:
         raise ConfigError(f"int8-check: perturbations must be an integer in 1..20, got {perturbations!r}")
-    env_cfg = load_env_config(env_config)
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
+        raise ConfigError(f"int8-check: seeds must be an integer in 1..{MAX_SEEDS} (its block of validation "
+                          f"seeds), got {seeds!r}")
+    env_cfg = nominal_config(load_env_config(env_config))
     path = resolve_model(model)
     q = quantize_model(fold_normalisation(load_actor(path)), env_cfg, path, qat)[0]  # once, for both worlds
     agents = {"float": (str(path), {}), "int8": (f"int8:{path}", {"quant_model": q})}
@@ -95,11 +113,15 @@ def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, wor
     return out
 
 
-def _cell(metric: str, v: float) -> str:
+def _cell(metric: str, v: float | None) -> str:
+    if v is None:
+        return "—"
     return f"{v:.3f} m" if metric == "rms_gap_m" else f"{100 * v:.1f} %"
 
 
-def _delta(metric: str, d: float) -> str:
+def _delta(metric: str, d: float | None) -> str:
+    if d is None:
+        return "—"
     return f"{100 * d:+.1f} %" if CHECKED[metric][1] == "relative" else f"{100 * d:+.1f} pt"
 
 
@@ -110,20 +132,25 @@ def table(results: dict) -> str:
         for m, v in metrics.items():
             dp = ", ".join(_delta(m, d) for d in v["perturbed_changes"])
             lines.append(f"| {world} | {m} | {_cell(m, v['float'])} | {_cell(m, v['int8'])} | "
-                         f"{_delta(m, v['int8_change'])} | {dp} | {_delta(m, v['floor'])[1:]} | "
-                         f"{'ok' if v['passes'] else '**worse**'} |")
+                         f"{_delta(m, v['int8_change'])} | {dp} | {_delta(m, v['floor']).lstrip('+')} | "
+                         f"{({True: 'ok', False: '**worse**', None: 'undefined'})[v['passes']]} |")
     return "\n".join(lines)
 
 
 def main(model: str | None, perturbations: int, seeds: int, workers: int | None, out: str | None,
          env_config: str | None = None, qat: str | None = None) -> int:
-    """Print the table (and write the JSON to ``out``); exit status 1 when int8 is worse than
-    float beyond the floor on any metric in any world."""
+    """Print the table (and write the JSON to ``out``, with what was checked); exit status 1 when
+    int8 is worse than float beyond the floor on any metric in any world (a metric undefined for
+    float or int8, an RMS with the leader never in the beam, is neither)."""
     results = check(model, perturbations, seeds, workers, env_config, qat)
     print(table(results))
-    failed = [f"{w} {m}" for w, ms in results.items() for m, v in ms.items() if not v["passes"]]
+    failed = [f"{w} {m}" for w, ms in results.items() for m, v in ms.items() if v["passes"] is False]
     print("int8 is within the floor everywhere" if not failed else f"int8 is worse than the floor: {', '.join(failed)}")
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        write_json(out, results)
+        from sonarfollow.export.actor import resolve_model
+
+        meta = {"model": str(resolve_model(model)), "seeds_per_scenario": seeds, "seed_base": FLOOR_SEED_BASE,
+                "perturbations": perturbations, "perturbation": PERTURBATION, "env_config": env_config, "qat": qat}
+        write_json(out, {"checked": meta, **results})
     return 1 if failed else 0

@@ -71,7 +71,8 @@ The residue is policies whose closed loop turns on one LSB of output (``leaving_
 
 @dataclass(frozen=True)
 class QATConfig:
-    """The fine-tuning's budget and optimiser (defaults: ≈ 16 s of CPU for a 12-16-16-2 actor)."""
+    """The fine-tuning's budget and optimiser (defaults: ≈ 16 s of CPU a fine-tuning for a 12-16-16-2
+    actor; the export's two and their closed-loop choice ≈ 60 s)."""
 
     rounds: int = 4
     """DAgger rounds, each: roll out the current int8 policy (the post-training one first), add
@@ -90,8 +91,9 @@ class QATConfig:
     """Fit and score the lost leader's states too (:func:`search_schedules`): the float policy's
     no-echo fixed points and each round's int8 policy's own join the data, and a round's score
     is its on-policy mean squared duty error plus that of its no-echo fixed points against the
-    float policy's (each driving on its own previous duty). Off for one fine-tuning; the
-    export's :func:`quantize_with_qat` runs it as its second variant."""
+    float policy's (each driving on its own previous duty). For :func:`qat_finetune`; the
+    export's :func:`quantize_with_qat` runs both settings whenever ``select_episodes`` > 0,
+    whatever this says."""
     search_weight: int = 16
     """How many times each no-echo row enters the fit."""
     select_episodes: int = 10
@@ -378,6 +380,13 @@ def fit(fq: FakeQuantActor, obs: np.ndarray, target: np.ndarray, epochs: int, ba
     return start, best
 
 
+def _check_inputs(actor: ActorMLP, spec: ObservationSpec, train_env_cfg) -> None:
+    check_architecture(actor)
+    if ObservationSpec.from_env(train_env_cfg).signature() != spec.signature():
+        raise ModelError("the training env config's observation differs from the export's "
+                         f"({ObservationSpec.from_env(train_env_cfg).names} vs {spec.names})")
+
+
 def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QATConfig | None = None,
                  calib_obs: np.ndarray | None = None, act_max: list[np.ndarray] | None = None,
                  log=None) -> QATResult:
@@ -389,10 +398,7 @@ def qat_finetune(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg: QAT
     from sonarfollow.export.scale_search import search_clip_points
 
     cfg = cfg or QATConfig()
-    check_architecture(actor)
-    if ObservationSpec.from_env(train_env_cfg).signature() != spec.signature():
-        raise ModelError("the training env config's observation differs from the export's "
-                         f"({ObservationSpec.from_env(train_env_cfg).names} vs {spec.names})")
+    _check_inputs(actor, spec, train_env_cfg)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -505,6 +511,7 @@ def quantize_with_qat(actor: ActorMLP, spec: ObservationSpec, train_env_cfg, cfg
     from sonarfollow.export.scale_search import search_clip_points
 
     cfg = cfg or QATConfig()
+    _check_inputs(actor, spec, train_env_cfg)  # before any rollout
     if not cfg.select_episodes:
         res = qat_finetune(actor, spec, train_env_cfg, cfg, log=log)
         res.variant = "distil+search" if cfg.search_states else "distil"

@@ -18,7 +18,7 @@ signal.signal(signal.SIGINT, signal.default_int_handler)
 @pytest.fixture(autouse=True)
 def _post_training_quantisation_unless_marked(request, monkeypatch):
     """Tests export with post-training quantisation: quantisation-aware fine-tuning (the
-    product's default, ~16 s of rollouts per export) is tested on its own
+    product's default, ~60 s of rollouts per export) is tested on its own
     (tests/export/test_qat.py) and, as the default, by the tests marked ``default_qat``."""
     if request.node.get_closest_marker("default_qat") is None:
         from sonarfollow.export import qat

@@ -56,6 +56,8 @@ def test_int8_check_runs_both_worlds_and_reports(sb3_model_path, tmp_path, capsy
     out = tmp_path / "check.json"
     rc = main(str(sb3_model_path), 1, 1, 1, str(out), str(env_yaml), "off")
     res = json.loads(out.read_text())
+    checked = res.pop("checked")
+    assert checked["seeds_per_scenario"] == 1 and checked["perturbations"] == 1 and checked["seed_base"] == 2_000_200
     assert set(res) == {"nominal", "randomised"}
     for world in res.values():
         assert set(world) == {"rms_gap_m", "in_band", "collision_rate", "lost_rate"}
@@ -66,3 +68,14 @@ def test_int8_check_runs_both_worlds_and_reports(sb3_model_path, tmp_path, capsy
     assert "| nominal | rms_gap_m |" in text and "floor" in text
     with pytest.raises(ConfigError, match="perturbations"):
         check(sb3_model_path, perturbations=0)
+    with pytest.raises(ConfigError, match="seeds must be an integer in 1..100"):
+        check(sb3_model_path, seeds=101)
+
+
+def test_an_undefined_metric_is_neither_a_pass_nor_a_failure():
+    nan = float("nan")
+    v = verdict({"float": _s(nan, 0.8), "int8": _s(0.1, 0.8), "perturbed 1": _s(nan, 0.8)})
+    assert v["rms_gap_m"]["passes"] is None and v["rms_gap_m"]["float"] is None
+    v = verdict({"float": _s(0.1, 0.8), "int8": _s(0.11, 0.8), "perturbed 1": _s(nan, 0.8), "perturbed 2": _s(0.1, 0.8)})
+    assert v["rms_gap_m"]["perturbed_changes"][0] is None and v["rms_gap_m"]["floor"] == 0.0
+    assert v["rms_gap_m"]["passes"] is False  # the copy that measured something moved nothing

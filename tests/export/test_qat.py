@@ -21,7 +21,7 @@ from sonarfollow.export.quantize import calibrate, forward_int, quantize
 
 from .conftest import N_OBS, random_actor
 
-TINY = QATConfig(rounds=1, epochs=2, batch_size=512)
+TINY = QATConfig(rounds=1, epochs=2, batch_size=512, select_episodes=1)
 
 
 @pytest.fixture(scope="module")
@@ -181,6 +181,18 @@ def test_quantize_with_qat_keeps_the_variant_that_drives_best(small_actor, spec,
     seen.clear()
     q, res = quantize_with_qat(small_actor, spec, env_cfg, QATConfig(select_episodes=0))
     assert res.variant == "distil" and res.selection == {} and seen == [(False, False, False)]
+
+
+def test_a_training_world_of_another_observation_is_refused_before_any_rollout(small_actor, spec, monkeypatch):
+    import sonarfollow.export.quantize as quant_mod
+
+    def no_rollouts(*a, **k):
+        raise AssertionError("rolled out before checking the observation")
+
+    monkeypatch.setattr(quant_mod, "calibration_observations", no_rollouts)
+    other = load_env_config(overrides={"observation": {"history": 2}})
+    with pytest.raises(ModelError, match="observation differs"):
+        quantize_with_qat(small_actor, spec, other, TINY)
 
 
 def test_closed_loop_quality_counts_as_the_evaluation_does(env_cfg):

@@ -1,0 +1,34 @@
+"""Every seeded purpose draws from its own block: training's checks, the export's calibration and
+fine-tuning rollouts, the choices between models and the suites never share an episode seed."""
+
+from sonarfollow.agents import evaluate as ev
+from sonarfollow.envs.config import SCENARIOS
+from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
+from sonarfollow.export import qat
+
+
+def _block(base, stride, per_scenario, n_scen, rounds=((0, 0),)):
+    return {base + off + stride * i + k for _, off in rounds for i in range(n_scen) for k in range(per_scenario)}
+
+
+def test_the_seed_blocks_are_disjoint():
+    n = len(SCENARIOS)
+    max_rounds = (qat.HELD_OUT_SEED_BASE - qat.QAT_SEED_BASE) // 10_000 - 1  # QATConfig's own limit
+    blocks = {
+        "calibration": _block(900_000, 100, 99, n),
+        "QAT rounds": _block(qat.QAT_SEED_BASE, 100, 99, n, [(r, 10_000 * r) for r in range(max_rounds + 1)]),
+        "QAT choice": _block(qat.SELECT_SEED_BASE, 100, 99, n),
+        "QAT held-out": _block(qat.HELD_OUT_SEED_BASE, 100, 99, n),
+        "suite": _block(ev.EVAL_SEED_BASE, 1000, 1000, n),
+        "periodic evaluation": _block(ev.VALIDATION_SEED_BASE, 1000, 50, n),
+        "finalists": _block(ev.FINALIST_SEED_BASE, 1000, 50, n),
+        "compare": _block(ev.COMPARE_SEED_BASE, 1000, 100, n),
+        "int8-check": _block(ev.FLOOR_SEED_BASE, 1000, 100, n),
+        "robustness suite": _block(ROBUSTNESS_SEED_BASE, 1000, 1000, n),
+    }
+    names = list(blocks)
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            shared = blocks[names[a]] & blocks[names[b]]
+            assert not shared, f"{names[a]} and {names[b]} share seeds, e.g. {min(shared)}"
+    assert n <= 50, "the export's rollouts step 100 seeds a scenario within blocks 10,000 apart"
