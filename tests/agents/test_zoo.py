@@ -55,7 +55,9 @@ def test_zoo_trains_then_sonarfollow_evaluates_and_exports(tmp_path, normalize):
     from sonarfollow.envs.config import SCENARIOS
 
     assert metrics["episodes"] == len(SCENARIOS)
-    ex = subprocess.run([*cli, "export", "--model", str(run), "--out", str(tmp_path / "export")],
+    # in the short episodes: the zoo's run has no config.yaml, so QAT fine-tunes in the given world
+    ex = subprocess.run([*cli, "export", "--model", str(run), "--out", str(tmp_path / "export"),
+                         "--env-config", str(env_yaml)],
                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert ex.returncode == 0, ex.stderr[-2000:]
     meta = read_json(tmp_path / "export" / "policy.json")
