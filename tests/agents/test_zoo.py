@@ -55,9 +55,9 @@ def test_zoo_trains_then_sonarfollow_evaluates_and_exports(tmp_path, normalize):
     from sonarfollow.envs.config import SCENARIOS
 
     assert metrics["episodes"] == len(SCENARIOS)
-    # in the short episodes: the zoo's run has no config.yaml, so QAT fine-tunes in the given world
-    ex = subprocess.run([*cli, "export", "--model", str(run), "--out", str(tmp_path / "export"),
-                         "--env-config", str(env_yaml)],
+    # post-training quantisation: what is tested here is that the zoo's model exports (QAT, the
+    # default, is tested in tests/export/test_qat.py and by the shipped policy's re-export)
+    ex = subprocess.run([*cli, "export", "--model", str(run), "--out", str(tmp_path / "export"), "--qat", "off"],
                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert ex.returncode == 0, ex.stderr[-2000:]
     meta = read_json(tmp_path / "export" / "policy.json")
