@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, run_suite, summarise
+from sonarfollow.agents.evaluate import FLOOR_SEED_BASE
+from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.envs.robustness import nominal_config
 from sonarfollow.jsonio import write_json
@@ -43,8 +44,8 @@ FLOOR_SIGMAS = 3.0
 CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_rate": (1, "episodes"),
            "lost_rate": (1, "episodes")}
 """Metric → (the sign of a change for the worse, how a change is measured: relative to float, in
-points, or in points with one episode the least floor)."""
-WORLDS = {"nominal": False, "randomised": True}
+points, or in points with one episode the least floor): ``score_worlds``' metrics."""
+assert tuple(CHECKED) == WORLD_METRICS
 MAX_SEEDS = 100
 """Seeds per scenario at most: the check's block of validation seeds (``FLOOR_SEED_BASE`` + 0..99)."""
 
@@ -66,7 +67,7 @@ def _defined(x: float) -> float | None:
 def verdict(summaries: dict[str, dict[str, float]]) -> dict[str, dict]:
     """Per checked metric: float, int8, int8's change, the perturbed copies' changes, the floor
     and whether int8 passes. ``summaries``: ``float``, ``int8`` and one or more ``perturbed …``
-    entries, each a :func:`~sonarfollow.agents.evaluate.summarise` (with its ``episodes``)."""
+    entries, each a summary of the checked metrics with its ``episodes``."""
     base = summaries["float"]
     perturbed = [s for name, s in summaries.items() if name.startswith("perturbed")]
     if not perturbed:
@@ -104,13 +105,10 @@ def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, wor
     q = quantize_model(fold_normalisation(load_actor(path)), env_cfg, path, qat)[0]  # once, for both worlds
     agents = {"float": (str(path), {}), "int8": (f"int8:{path}", {"quant_model": q})}
     agents |= {f"perturbed {k}": (str(path), {"perturb": (PERTURBATION, k)}) for k in range(1, perturbations + 1)}
-    out = {}
-    for world, randomised in WORLDS.items():
-        summaries = {name: summarise(run_suite(spec, env_cfg, seeds, workers, kw, progress, f"{world}: {name}",
-                                               robustness=randomised, seed_base=FLOOR_SEED_BASE), bootstrap=0)
-                     for name, (spec, kw) in agents.items()}
-        out[world] = verdict(summaries)
-    return out
+    runs = {name: score_worlds(spec, env_cfg, seeds, FLOOR_SEED_BASE, workers, progress, name, agent_kw=kw)
+            for name, (spec, kw) in agents.items()}
+    episodes = seeds * len(env_cfg.episode.scenarios)
+    return {world: verdict({name: {**r[world], "episodes": episodes} for name, r in runs.items()}) for world in WORLDS}
 
 
 def _cell(metric: str, v: float | None) -> str:

@@ -468,7 +468,7 @@ WORLDS = ("nominal", "randomised")
 
 
 def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int, workers: int | None = None,
-                 progress: bool = True, desc: str = "") -> dict:
+                 progress: bool = True, desc: str = "", agent_kw: dict | None = None) -> dict:
     """The selection :func:`score` and :data:`WORLD_METRICS` of an agent on ``seeds`` per scenario
     from ``seed_base``, in the nominal world (``env_cfg``'s randomisation off) and fully
     randomised (``robust_config``), and ``both``: the mean of the two — by which training's
@@ -478,7 +478,7 @@ def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int
     nominal = nominal_config(env_cfg)
     out = {}
     for world in WORLDS:
-        eps = run_suite(agent_spec, nominal, seeds, workers, progress=progress, desc=f"{desc} {world}".strip(),
+        eps = run_suite(agent_spec, nominal, seeds, workers, agent_kw, progress=progress, desc=f"{desc} {world}".strip(),
                         robustness=world == "randomised", seed_base=seed_base)
         s = summarise(eps, bootstrap=0)
         out[world] = {"score": score(s), **{k: s[k] for k in WORLD_METRICS}}

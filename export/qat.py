@@ -47,7 +47,8 @@ import numpy as np
 
 from sonarfollow.contract import NO_ECHO, PWM_MAX, InputState, ObservationSpec
 from sonarfollow.export.actor import ActorMLP, ModelError, check_architecture
-from sonarfollow.export.quantize import ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize, rollout_observations
+from sonarfollow.export.quantize import (ACT_MAX, MAX_SHIFT, QuantModel, forward_int, quantize, rollout_observations,
+                                        rollout_steps)
 
 QAT_SEED_BASE = 920_000
 """DAgger rollouts: round r, scenario i, episode k on ``QAT_SEED_BASE + 10,000·r + 100·i + k``
@@ -466,25 +467,17 @@ def closed_loop_quality(policy, env_cfg, seed_base: int = SELECT_SEED_BASE, epis
     ``seed_base + 100·i + k``): the fraction of steps with the gap within the band, the fraction
     with the leader echoed, the fraction of episodes with a collision, and ``quality`` = the
     first two minus the third (higher is better)."""
-    from sonarfollow.envs.sonar_follow import SonarFollowEnv
-
-    env = SonarFollowEnv(env_cfg)
     d_safe, band = env_cfg.reward.safety_distance_m, env_cfg.reward.band_m
-    steps = in_band = echoed = collided = episodes = 0
-    for i, sc in enumerate(env_cfg.episode.scenarios):
-        for k in range(episodes_per_scenario):
-            obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
-            done, hit = False, False
-            while not done:
-                obs, _, term, trunc, info = env.step(policy(obs))
-                done = term or trunc
-                steps += 1
-                in_band += abs(info["gap_m"] - d_safe) <= band
-                echoed += bool(info["leader_visible"])
-                hit |= bool(info["collision"])
-            collided += hit
-            episodes += 1
-    out = {"in_band": in_band / steps, "echoed": echoed / steps, "collisions": collided / episodes}
+    steps = in_band = echoed = 0
+    hit: set[int] = set()  # the episodes with a collision
+    for ep, _, info in rollout_steps(policy, env_cfg, seed_base, episodes_per_scenario):
+        steps += 1
+        in_band += abs(info["gap_m"] - d_safe) <= band
+        echoed += bool(info["leader_visible"])
+        if info["collision"]:
+            hit.add(ep)
+    episodes = len(env_cfg.episode.scenarios) * episodes_per_scenario
+    out = {"in_band": in_band / steps, "echoed": echoed / steps, "collisions": len(hit) / episodes}
     return {**out, "quality": out["in_band"] + out["echoed"] - out["collisions"]}
 
 

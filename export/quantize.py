@@ -188,19 +188,27 @@ def calibration_observations(actor: ActorMLP, env_cfg, episodes_per_scenario: in
     return rollout_observations(actor.act, env_cfg, seed, episodes_per_scenario)
 
 
-def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1) -> np.ndarray:
-    """Observations of ``policy`` (obs → duty) driving every scenario of ``env_cfg`` in closed
-    loop, scenario i episode k on seed ``seed_base + 100·i + k``."""
+def rollout_steps(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1):
+    """``policy`` (obs → duty) driving every scenario of ``env_cfg`` in closed loop, scenario i
+    episode k on seed ``seed_base + 100·i + k``: per step (episode number, the observation acted
+    on, the step's info)."""
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     env = SonarFollowEnv(env_cfg)
-    out = []
+    episode = 0
     for i, sc in enumerate(env_cfg.episode.scenarios):
         for k in range(episodes_per_scenario):
             obs, _ = env.reset(seed=seed_base + 100 * i + k, options={"scenario": sc})
             done = False
             while not done:
-                out.append(obs)
-                obs, _, term, trunc, _ = env.step(policy(obs))
+                acted = obs
+                obs, _, term, trunc, info = env.step(policy(obs))
                 done = term or trunc
+                yield episode, acted, info
+            episode += 1
+
+
+def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario: int = 1) -> np.ndarray:
+    """The observations of :func:`rollout_steps`."""
+    out = [obs for _, obs, _ in rollout_steps(policy, env_cfg, seed_base, episodes_per_scenario)]
     return np.asarray(out, dtype=np.float32)
