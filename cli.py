@@ -69,6 +69,12 @@ def _compare(args) -> int:
     return main(args.groups, args.seeds, args.workers, args.out, args.env_config)
 
 
+def _sensitivity(args) -> int:
+    from sonarfollow.agents.sensitivity import main
+
+    return main(args.agent, args.seeds, args.workers, args.out, args.env_config, args.ranges)
+
+
 def _int8_check(args) -> int:
     from sonarfollow.agents.int8_check import main
 
@@ -205,6 +211,18 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
     k.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
     k.set_defaults(func=_int8_check)
+
+    v = sub.add_parser("sensitivity", help="the suite with one randomised range at a time: which uncertain "
+                                           "parameter costs an agent what (validation seeds)")
+    v.add_argument("--agent", default="ppo", help="as for evaluate (default: the shipped policy)")
+    v.add_argument("--seeds", type=int, default=10, help="validation seeds per scenario (default 10, at most 100)")
+    v.add_argument("--ranges", default=None, help="comma-separated range keys (default: every range "
+                                                  "configs/env/randomized.yaml spreads)")
+    v.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    v.add_argument("--out", default=None, help="write the results as JSON here")
+    v.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (its configured "
+                                                      "world is the reference row)")
+    v.set_defaults(func=_sensitivity)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
     s.add_argument("run", help="training run folder")

@@ -58,10 +58,11 @@ EVAL_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 2_000_000
 """Validation seeds, per scenario: + 0..49 the periodic evaluation during training, + 50..99 its
 finalists' (:func:`sonarfollow.agents.train.choose_finalist`), + 100..199 ``sonarfollow compare``,
-+ 200.. ``sonarfollow int8-check``."""
++ 200..299 ``sonarfollow int8-check``, + 300..399 ``sonarfollow sensitivity``."""
 FINALIST_SEED_BASE = VALIDATION_SEED_BASE + 50
 COMPARE_SEED_BASE = VALIDATION_SEED_BASE + 100
 FLOOR_SEED_BASE = VALIDATION_SEED_BASE + 200
+SENSITIVITY_SEED_BASE = VALIDATION_SEED_BASE + 300
 DEFAULT_SEEDS = 20
 """Seeds per scenario of the final suite (9 scenarios: 180 episodes)."""
 LOST_AFTER_S = 2.0

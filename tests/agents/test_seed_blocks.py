@@ -24,6 +24,7 @@ def test_the_seed_blocks_are_disjoint():
         "finalists": _block(ev.FINALIST_SEED_BASE, 1000, 50, n),
         "compare": _block(ev.COMPARE_SEED_BASE, 1000, 100, n),
         "int8-check": _block(ev.FLOOR_SEED_BASE, 1000, 100, n),
+        "sensitivity": _block(ev.SENSITIVITY_SEED_BASE, 1000, 100, n),
         "robustness suite": _block(ROBUSTNESS_SEED_BASE, 1000, 1000, n),
     }
     names = list(blocks)
