@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sonarfollow.agents.evaluate import COMPARE_SEED_BASE as SEED_BASE
+from sonarfollow.agents.evaluate import COMPARE_SEED_BASE as SEED_BASE, check_seeds
 from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.jsonio import write_json
@@ -37,8 +37,7 @@ def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None 
     """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario), in the
     env config's world (``env_config``: a partial YAML over the default; its randomisation off),
     fully randomised, and both (:func:`~sonarfollow.agents.train.score_worlds`)."""
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 100:
-        raise ConfigError(f"compare: seeds must be an integer in 1..100 (its block of validation seeds), got {seeds!r}")
+    check_seeds("compare", seeds)
     env_cfg = load_env_config(env_config)
     out: dict = {}
     for name, runs in groups.items():

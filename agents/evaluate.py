@@ -96,6 +96,15 @@ class Episode:
     """What the agent reports of itself (the firmware: cycles per inference and step)."""
 
 
+def check_seeds(command: str, seeds, most: int = 100) -> None:
+    """A command's seeds per scenario: an integer in 1..``most`` (its block of validation seeds)."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= most:
+        from sonarfollow.envs.config import ConfigError
+
+        raise ConfigError(f"{command}: seeds must be an integer in 1..{most} (its block of validation seeds), "
+                          f"got {seeds!r}")
+
+
 def suite(env_cfg: EnvConfig, seeds_per_scenario: int, base: int = EVAL_SEED_BASE) -> list[tuple[str, int]]:
     if not 0 < seeds_per_scenario <= 1000:
         raise ValueError(f"seeds per scenario must be in 1..1000, got {seeds_per_scenario}")
@@ -192,11 +201,11 @@ def summarise(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES, seed: in
     return out
 
 
-def summarise_by_scenario(eps: list[Episode]) -> dict[str, dict[str, float]]:
+def summarise_by_scenario(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES) -> dict[str, dict[str, float]]:
     out = {}
     for sc in dict.fromkeys(e.scenario for e in eps):
-        out[sc] = summarise([e for e in eps if e.scenario == sc])
-    out["overall"] = summarise(eps)
+        out[sc] = summarise([e for e in eps if e.scenario == sc], bootstrap)
+    out["overall"] = summarise(eps, bootstrap)
     return out
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import FLOOR_SEED_BASE
+from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, check_seeds
 from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.envs.robustness import nominal_config
@@ -46,8 +46,6 @@ CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_r
 """Metric → (the sign of a change for the worse, how a change is measured: relative to float, in
 points, or in points with one episode the least floor): ``score_worlds``' metrics."""
 assert tuple(CHECKED) == WORLD_METRICS
-MAX_SEEDS = 100
-"""Seeds per scenario at most: the check's block of validation seeds (``FLOOR_SEED_BASE`` + 0..99)."""
 
 
 def change(metric: str, value: float, reference: float) -> float:
@@ -97,9 +95,7 @@ def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, wor
 
     if isinstance(perturbations, bool) or not isinstance(perturbations, int) or not 1 <= perturbations <= 20:
         raise ConfigError(f"int8-check: perturbations must be an integer in 1..20, got {perturbations!r}")
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
-        raise ConfigError(f"int8-check: seeds must be an integer in 1..{MAX_SEEDS} (its block of validation "
-                          f"seeds), got {seeds!r}")
+    check_seeds("int8-check", seeds)
     env_cfg = nominal_config(load_env_config(env_config))
     path = resolve_model(model)
     q = quantize_model(fold_normalisation(load_actor(path)), env_cfg, path, qat)[0]  # once, for both worlds

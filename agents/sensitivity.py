@@ -2,21 +2,22 @@
 
 The robustness world draws every range of ``configs/env/randomized.yaml`` at once, so its table
 says how much the agent loses but not to what. This runs the suite once per range: that range
-drawn as in the randomised world, every other parameter at its configured value. An episode's
-randomisation draws are always the same in number and order (:func:`~sonarfollow.envs.world.
-draw_randomization`), so on a given seed a range takes the very value it takes in the fully
-randomised world, and the scenario is the same: two rows differ by that one parameter
-(common random numbers). The rows are
+drawn as in the randomised world, every other parameter at its configured value. Every row makes
+the same random draws in the same order — an episode's parameters (:func:`~sonarfollow.envs.
+world.draw_randomization`), then its scenario, then per period the sonars' noise and dropouts
+and the latency jitter (:func:`~sonarfollow.envs.robustness.off_ranges` keeps that draw where the
+jitter is off) — so on a given seed a range takes the very value it takes in the fully
+randomised world, and two rows differ by that one parameter (common random numbers). The rows:
 
 * ``none``: every range off (the configured world, on the same seeds): the reference;
 * one row per range the randomised world spreads;
-* ``all``: the whole randomised world.
+* ``all``: the whole randomised world (what ``evaluate --robustness`` runs, on other seeds).
 
-Each row's change in lost rate against ``none`` comes with a 95 % interval from a paired bootstrap
-over the episodes (the same (scenario, seed) in both rows). The seeds are validation seeds of the
-command's own (:data:`~sonarfollow.agents.evaluate.SENSITIVITY_SEED_BASE`), apart from the
-suites and from every choice the training makes: what it finds may guide training without
-tuning anything to a suite.
+A row's change in lost rate against ``none`` is tested pair by pair (the same (scenario, seed)):
+the episodes it loses that ``none`` keeps against those it keeps that ``none`` loses, an exact
+two-sided sign test (McNemar's), and the p-values Holm-adjusted over the rows. The seeds are
+validation seeds of the command's own (:data:`~sonarfollow.agents.evaluate.SENSITIVITY_SEED_BASE`),
+apart from the suites and from every choice the training makes.
 """
 
 from __future__ import annotations
@@ -26,41 +27,20 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import SENSITIVITY_SEED_BASE, run_suite, summarise
-from sonarfollow.envs.config import ConfigError, EnvConfig, RandomizationConfig, load_env_config
-from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, robust_config
+from sonarfollow.agents.evaluate import SENSITIVITY_SEED_BASE, check_seeds, run_suite, summarise_by_scenario
+from sonarfollow.envs.config import ConfigError, EnvConfig, load_env_config
+from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, nominal_config, off_ranges, robust_config, with_ranges
 from sonarfollow.jsonio import write_json
 
-MAX_SEEDS = 100
-"""Seeds per scenario at most: the command's block (``SENSITIVITY_SEED_BASE`` + 0..99)."""
 ROW_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "echo_frac")
-BOOTSTRAP = 2000
-
-
-def off_ranges(cfg: EnvConfig) -> dict:
-    """Every range at the value that leaves its parameter as ``cfg`` configures it."""
-    out = {}
-    for key, value in cfg.randomization.ranges.model_dump(mode="json").items():
-        if key == "sonar_noise_std_m":
-            out[key] = [cfg.sonar.noise_std_m] * 2
-        elif key == "temperature_c":
-            out[key] = [cfg.sonar.temperature_c] * 2
-        elif isinstance(value, (list, type(None))):
-            out[key] = None
-        else:
-            out[key] = 0.0
-    return out
+ALPHA = 0.05
+"""A row's change in loss is marked when its Holm-adjusted p-value is below this."""
 
 
 def spread_ranges(cfg: EnvConfig, robust: EnvConfig) -> list[str]:
-    """The ranges ``robust`` spreads beyond ``cfg``'s configured value, in the schema's order."""
+    """The ranges ``robust`` sets otherwise than "off" (:func:`off_ranges`), in the schema's order."""
     off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
-    return [k for k in off if full[k] != off[k] and not (isinstance(full[k], list) and full[k][0] == full[k][1])]
-
-
-def with_ranges(robust: EnvConfig, ranges: dict) -> EnvConfig:
-    merged = robust.randomization.model_dump(mode="json") | {"ranges": ranges}
-    return robust.model_copy(update={"randomization": RandomizationConfig.model_validate(merged)})
+    return [k for k in off if full[k] != off[k]]
 
 
 def worlds(cfg: EnvConfig, keys: list[str] | None = None) -> dict[str, EnvConfig]:
@@ -70,44 +50,68 @@ def worlds(cfg: EnvConfig, keys: list[str] | None = None) -> dict[str, EnvConfig
     spread = spread_ranges(cfg, robust)
     if keys is None:
         keys = spread
+    if not keys:
+        raise ConfigError(f"sensitivity: no range named; {RANDOMIZED_ENV_CONFIG.name} spreads {', '.join(spread)}")
     unknown = [k for k in keys if k not in spread]
     if unknown:
-        raise ConfigError(f"sensitivity: {', '.join(map(repr, unknown))} is not a range {RANDOMIZED_ENV_CONFIG.name} "
+        what = "is not a range" if len(unknown) == 1 else "are not ranges"
+        raise ConfigError(f"sensitivity: {', '.join(map(repr, unknown))} {what} {RANDOMIZED_ENV_CONFIG.name} "
                           f"spreads; those are: {', '.join(spread)}")
     off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
     rows = {"none": with_ranges(robust, off)}
     rows |= {k: with_ranges(robust, off | {k: full[k]}) for k in keys}
-    rows["all"] = robust
+    rows["all"] = with_ranges(robust, off | {k: full[k] for k in spread})  # = robust when it spreads every range
     return rows
 
 
-def paired_change(x: np.ndarray, ref: np.ndarray, resamples: int = BOOTSTRAP, seed: int = 0) -> tuple:
-    """Mean of ``x − ref`` (per-episode pairs) and its 95 % bootstrap interval."""
-    d = np.asarray(x, float) - np.asarray(ref, float)
-    rng = np.random.default_rng(seed)
-    means = d[rng.integers(0, len(d), (resamples, len(d)))].mean(axis=1)
-    return float(d.mean()), (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+def sign_test(more: int, fewer: int) -> float:
+    """Exact two-sided p-value of ``more`` against ``fewer`` discordant pairs (McNemar's test)."""
+    n = more + fewer
+    if n == 0:
+        return 1.0
+    k = min(more, fewer)
+    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n)
+
+
+def holm(p: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjustment of a family of p-values (monotone, capped at 1)."""
+    out, running = {}, 0.0
+    for rank, (name, v) in enumerate(sorted(p.items(), key=lambda kv: kv[1])):
+        running = max(running, min(1.0, (len(p) - rank) * v))
+        out[name] = running
+    return out
 
 
 def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = 10, workers: int | None = None,
                 keys: list[str] | None = None, progress: bool = True) -> dict:
-    """{row: {metrics…, "lost_change", "lost_change_ci", "lost_by_scenario"}} for ``agent_spec``."""
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= MAX_SEEDS:
-        raise ConfigError(f"sensitivity: seeds must be an integer in 1..{MAX_SEEDS} (its block of validation "
-                          f"seeds), got {seeds!r}")
-    rows = worlds(load_env_config(env_config), keys)
+    """{row: {metrics…, "lost_more", "lost_fewer", "lost_p", "lost_p_holm", "by_scenario",
+    "lost_episodes"}} for ``agent_spec``. An int8 agent is quantised once, in the configured
+    world, so that every row runs the same integers."""
+    check_seeds("sensitivity", seeds)
+    cfg = load_env_config(env_config)
+    rows = worlds(cfg, keys)
+    agent_kw = {}
+    if agent_spec.startswith("int8"):
+        from sonarfollow.agents.base import make_agent
+
+        agent_kw = {"quant_model": make_agent(agent_spec, nominal_config(cfg)).q}
     out, ref = {}, None
-    for name, cfg in rows.items():
-        eps = run_suite(agent_spec, cfg, seeds, workers, progress=progress, desc=f"sensitivity {name}",
+    for name, row_cfg in rows.items():
+        eps = run_suite(agent_spec, row_cfg, seeds, workers, agent_kw, progress=progress, desc=f"sensitivity {name}",
                         seed_base=SENSITIVITY_SEED_BASE)
-        lost = np.array([e.lost for e in eps], float)
+        lost = np.array([e.lost for e in eps], bool)
         ref = lost if ref is None else ref
-        s = summarise(eps, bootstrap=0)
-        change, ci = paired_change(lost, ref)
-        by_sc = {sc: float(np.mean([e.lost for e in eps if e.scenario == sc])) for sc in dict.fromkeys(e.scenario for e in eps)}
-        value = cfg.randomization.ranges.model_dump(mode="json").get(name)
-        out[name] = {**{m: s[m] for m in ROW_METRICS}, "range": value, "episodes": len(eps),
-                     "lost_change": change, "lost_change_ci": ci, "lost_by_scenario": by_sc}
+        by = summarise_by_scenario(eps, bootstrap=0)
+        more, fewer = int(np.sum(lost & ~ref)), int(np.sum(~lost & ref))
+        out[name] = {**{m: by["overall"][m] for m in ROW_METRICS}, "episodes": len(eps),
+                     "range": row_cfg.randomization.ranges.model_dump(mode="json").get(name),
+                     "lost_more": more, "lost_fewer": fewer, "lost_p": sign_test(more, fewer),
+                     "by_scenario": {sc: {m: r[m] for m in ("rms_gap_m", "lost_rate")} for sc, r in by.items()
+                                     if sc != "overall"},
+                     "lost_episodes": [[e.scenario, e.seed] for e in eps if e.lost]}
+    adjusted = holm({name: r["lost_p"] for name, r in out.items() if name != "none"})
+    for name, r in out.items():
+        r["lost_p_holm"] = adjusted.get(name)
     return out
 
 
@@ -116,27 +120,34 @@ def _pct(v: float) -> str:
 
 
 def table(results: dict) -> str:
-    """Overall metrics per row, then the lost rate per scenario."""
-    lines = ["| randomised | range | RMS gap err [m] | in ±5 cm | collisions | target lost | Δ lost vs none [95 %] | echoed |",
-             "|---|---|---|---|---|---|---|---|"]
+    """Overall metrics per row (the change in loss: episodes lost more / fewer than ``none``, the
+    Holm-adjusted p; * below ``ALPHA``), then the lost rate and RMS per scenario."""
+    lines = ["| randomised | range | RMS gap err [m] | in ±5 cm | collisions | target lost | lost more / fewer | "
+             "p (Holm) | echoed |", "|---|---|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         rms = "—" if not math.isfinite(r["rms_gap_m"]) else f"{r['rms_gap_m']:.3f}"
-        delta = "" if name == "none" else (f"{100 * r['lost_change']:+.1f} pt "
-                                          f"[{100 * r['lost_change_ci'][0]:+.1f}, {100 * r['lost_change_ci'][1]:+.1f}]")
         rng = "" if r["range"] is None or name in ("none", "all") else str(r["range"])
+        if name == "none":
+            change = p = ""
+        else:
+            change = f"{r['lost_more']} / {r['lost_fewer']}"
+            p = f"{r['lost_p_holm']:.2f}" + (" *" if r["lost_p_holm"] < ALPHA else "")
         lines.append(f"| {name} | {rng} | {rms} | {_pct(r['in_band'])} | {_pct(r['collision_rate'])} | "
-                     f"{_pct(r['lost_rate'])} | {delta} | {_pct(r['echo_frac'])} |")
-    scenarios = list(next(iter(results.values()))["lost_by_scenario"])
-    lines += ["", "Target lost per scenario:", "",
-              "| randomised | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
-    for name, r in results.items():
-        lines.append(f"| {name} | " + " | ".join(f"{100 * r['lost_by_scenario'][sc]:.0f}" for sc in scenarios) + " |")
+                     f"{_pct(r['lost_rate'])} | {change} | {p} | {_pct(r['echo_frac'])} |")
+    scenarios = list(next(iter(results.values()))["by_scenario"])
+    for title, metric, fmt in (("Target lost per scenario [%]", "lost_rate", lambda v: f"{100 * v:.0f}"),
+                               ("RMS gap error per scenario [m]", "rms_gap_m",
+                                lambda v: "—" if not math.isfinite(v) else f"{v:.3f}")):
+        lines += ["", f"{title}:", "", "| randomised | " + " | ".join(scenarios) + " |",
+                  "|---|" + "---|" * len(scenarios)]
+        for name, r in results.items():
+            lines.append(f"| {name} | " + " | ".join(fmt(r["by_scenario"][sc][metric]) for sc in scenarios) + " |")
     return "\n".join(lines)
 
 
 def main(agent: str, seeds: int, workers: int | None, out: str | None, env_config: str | None = None,
          keys: str | None = None) -> int:
-    names = [k.strip() for k in keys.split(",") if k.strip()] if keys else None
+    names = None if keys is None else [k.strip() for k in keys.split(",") if k.strip()]
     results = sensitivity(agent, env_config, seeds, workers, names)
     print(f"{agent}: the suite's scenarios, {seeds} validation seeds each (from {SENSITIVITY_SEED_BASE:,}), one "
           f"randomised range at a time")

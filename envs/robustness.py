@@ -26,6 +26,33 @@ def robust_config(cfg: EnvConfig, path: str | Path = RANDOMIZED_ENV_CONFIG) -> E
     return cfg.model_copy(update={"randomization": validate(RandomizationConfig, merged, str(path))})
 
 
+def off_ranges(cfg: EnvConfig) -> dict:
+    """Every randomisation range at a value that leaves its parameter as ``cfg`` configures it,
+    while still making each draw the full ranges make (so streams stay aligned): fractions 0,
+    intervals absent, the intervals every episode draws (noise, temperature) at the configured
+    value, and the latency jitter (one draw per period when set) at the configured delay."""
+    out = {}
+    for key, value in cfg.randomization.ranges.model_dump(mode="json").items():
+        if key == "sonar_noise_std_m":
+            out[key] = [cfg.sonar.noise_std_m] * 2
+        elif key == "temperature_c":
+            out[key] = [cfg.sonar.temperature_c] * 2
+        elif key == "actuation_delay_s":  # drawn per period only when hi > 0; a draw that rounds to the delay
+            d = cfg.timing.delay_substeps * cfg.timing.physics_dt_s
+            out[key] = [d, d] if d > 0 else [0.0, 1e-9]
+        elif isinstance(value, (list, type(None))):
+            out[key] = None
+        else:
+            out[key] = 0.0
+    return out
+
+
+def with_ranges(cfg: EnvConfig, ranges: dict) -> EnvConfig:
+    """``cfg`` with these randomisation ranges (all of them), its other randomisation settings kept."""
+    merged = cfg.randomization.model_dump(mode="json") | {"ranges": ranges}
+    return cfg.model_copy(update={"randomization": validate(RandomizationConfig, merged, "(ranges)")})
+
+
 def with_randomization(cfg: EnvConfig, enabled: bool) -> EnvConfig:
     """``cfg`` with its own randomisation ranges switched on or off, all else as it is."""
     return cfg.model_copy(update={"randomization": cfg.randomization.model_copy(update={"enabled": enabled})})

@@ -1,14 +1,15 @@
 """``sonarfollow sensitivity``: one randomised range at a time, on common random numbers."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
 
 from sonarfollow.agents import sensitivity as sens
-from sonarfollow.envs.config import ConfigError, load_env_config
-from sonarfollow.envs.robustness import robust_config
-from sonarfollow.envs.world import draw_randomization
+from sonarfollow.envs.config import SCENARIOS, ConfigError, load_env_config
+from sonarfollow.envs.robustness import off_ranges, robust_config, with_ranges
+from sonarfollow.envs.world import World, draw_randomization
 
 FIELD = {"mass_frac": "mass_scale", "friction_frac": "friction_scale", "traction_frac": "traction_scale",
          "motor_constant_frac": "motor_constant_scale", "resistance_frac": "resistance_scale",
@@ -31,6 +32,32 @@ def test_every_range_the_randomised_world_spreads_is_a_row():
     assert set(spread) == set(FIELD)  # a new range must be mapped here (and is a row by default)
     rows = sens.worlds(cfg)
     assert list(rows) == ["none", *spread, "all"]
+    assert rows["all"] == robust_config(cfg)  # what `evaluate --robustness` runs
+
+
+def test_off_ranges_leave_a_partial_configs_own_values():
+    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.02, "temperature_c": 30.0},
+                                     "motor": {"side_constant_scale": [1.05, 0.95]}})
+    off = with_ranges(robust_config(cfg), off_ranges(cfg))
+    p = draw_randomization(off, np.random.default_rng(3))
+    assert p.sonar_noise_std_m == 0.02 and p.temperature_c == 30.0 and p.motor_constant_scale == (1.05, 0.95)
+    assert {k: v for k, v in dataclasses.asdict(p).items() if k != "nominal"} == \
+        {k: v for k, v in _params(cfg, 3).items() if k != "nominal"}
+
+
+def test_every_row_makes_the_same_draws_period_by_period():
+    """Common random numbers hold through the episode, not only in its parameters: after some
+    periods every row's stream is where the reference's is (the latency jitter included)."""
+    cfg = load_env_config()
+    rows = sens.worlds(cfg)
+    states = {}
+    for name, row in rows.items():
+        rng = np.random.default_rng(11)
+        world = World(row, rng, "sharp_turn")
+        for k in range(40):
+            world.step_period(0.5, 0.3 + 0.01 * (k % 5))
+        states[name] = rng.bit_generator.state["state"]
+    assert all(v == states["none"] for v in states.values()), [k for k, v in states.items() if v != states["none"]]
 
 
 def test_a_row_differs_from_none_by_its_own_parameter_alone_at_the_full_worlds_value():
@@ -51,17 +78,20 @@ def test_a_row_differs_from_none_by_its_own_parameter_alone_at_the_full_worlds_v
 def test_an_unknown_range_or_bad_seed_count_is_refused_by_name():
     with pytest.raises(ConfigError, match=r"'mass' is not a range randomized.yaml spreads; those are: mass_frac"):
         sens.worlds(load_env_config(), ["mass"])
+    with pytest.raises(ConfigError, match=r"'a', 'b' are not ranges"):
+        sens.worlds(load_env_config(), ["a", "b"])
+    with pytest.raises(ConfigError, match=r"no range named"):
+        sens.main("s-path", 1, 1, None, keys=",")
     with pytest.raises(ConfigError, match=r"seeds must be an integer in 1..100"):
         sens.sensitivity("s-path", seeds=101)
 
 
-def test_the_paired_change_is_the_mean_difference_with_an_interval_around_it():
-    ref = np.zeros(40)
-    assert sens.paired_change(ref, ref) == (0.0, (0.0, 0.0))
-    x = ref.copy()
-    x[:4] = 1.0
-    mean, (lo, hi) = sens.paired_change(x, ref)
-    assert mean == pytest.approx(0.1) and 0.0 <= lo < 0.1 < hi <= 0.3
+def test_the_sign_test_and_holms_adjustment_give_their_textbook_values():
+    assert sens.sign_test(0, 0) == 1.0
+    assert sens.sign_test(4, 0) == pytest.approx(0.125) and sens.sign_test(0, 4) == pytest.approx(0.125)
+    assert sens.sign_test(6, 0) == pytest.approx(0.03125)
+    assert sens.sign_test(5, 5) == 1.0
+    assert sens.holm({"a": 0.01, "b": 0.04, "c": 0.03}) == pytest.approx({"a": 0.03, "c": 0.06, "b": 0.06})
 
 
 def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsys):
@@ -69,12 +99,15 @@ def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsy
     assert sens.main("s-path", 1, 1, str(out), keys="mass_frac,beam_width_frac") == 0
     text = capsys.readouterr().out
     assert "| none |" in text and "| beam_width_frac | 0.2 |" in text and "Target lost per scenario" in text
-    import json
-
     data = json.load(open(out))
     assert data["checked"]["seed_base"] == sens.SENSITIVITY_SEED_BASE
     rows = data["rows"]
     assert list(rows) == ["none", "mass_frac", "beam_width_frac", "all"]
-    assert rows["none"]["lost_change"] == 0.0 and rows["none"]["episodes"] == 9
-    for r in rows.values():
-        assert r["lost_change"] == pytest.approx(r["lost_rate"] - rows["none"]["lost_rate"])
+    none = {tuple(x) for x in rows["none"]["lost_episodes"]}
+    for name, r in rows.items():
+        assert r["episodes"] == 9 and set(r["by_scenario"]) == set(SCENARIOS)
+        lost = {tuple(x) for x in r["lost_episodes"]}
+        assert all(seed - sens.SENSITIVITY_SEED_BASE < 1000 * len(SCENARIOS) for _, seed in lost)
+        assert (r["lost_more"], r["lost_fewer"]) == (len(lost - none), len(none - lost)), name
+        assert r["lost_rate"] == pytest.approx(len(lost) / 9)
+    assert rows["none"]["lost_p_holm"] is None and rows["all"]["lost_p_holm"] >= rows["all"]["lost_p"]
