@@ -72,7 +72,7 @@ def _compare(args) -> int:
 def _sensitivity(args) -> int:
     from sonarfollow.agents.sensitivity import main
 
-    return main(args.agent, args.seeds, args.workers, args.out, args.env_config, args.ranges)
+    return main(args.agent, args.seeds, args.workers, args.out, args.env_config, args.ranges, args.leave_out)
 
 
 def _int8_check(args) -> int:
@@ -218,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seeds", type=int, default=10, help="validation seeds per scenario (default 10, at most 100)")
     v.add_argument("--ranges", default=None, help="comma-separated range keys (default: every range "
                                                   "configs/env/randomized.yaml spreads)")
+    v.add_argument("--leave-out", action="store_true",
+                   help="the complement: every range drawn but one (the whole randomised world is the reference)")
     v.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     v.add_argument("--out", default=None, help="write the results as JSON here")
     v.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (its configured "

@@ -13,6 +13,9 @@ randomised world, and two rows differ by that one parameter (common random numbe
 * one row per range the randomised world spreads;
 * ``all``: the whole randomised world (what ``evaluate --robustness`` runs, on other seeds).
 
+``--leave-out`` runs the complement, for effects that only show together: ``all`` first (the
+reference), then ``all but <range>`` per range, then ``none``.
+
 A row's change in lost rate against ``none`` is tested pair by pair (the same (scenario, seed)):
 the episodes it loses that ``none`` keeps against those it keeps that ``none`` loses, an exact
 two-sided sign test (McNemar's), and the p-values Holm-adjusted over the rows. The seeds are
@@ -43,9 +46,10 @@ def spread_ranges(cfg: EnvConfig, robust: EnvConfig) -> list[str]:
     return [k for k in off if full[k] != off[k]]
 
 
-def worlds(cfg: EnvConfig, keys: list[str] | None = None) -> dict[str, EnvConfig]:
-    """Row name → its world: ``none``, one per range (``keys``, default every range the
-    randomised world spreads), ``all``."""
+def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = False) -> dict[str, EnvConfig]:
+    """Row name → its world, the reference first. One at a time: ``none``, one row per range
+    (``keys``, default every range the randomised world spreads), ``all``. ``leave_out``: ``all``,
+    one row ``all but <range>`` per range (every other range drawn), ``none``."""
     robust = robust_config(cfg)
     spread = spread_ranges(cfg, robust)
     if keys is None:
@@ -58,10 +62,13 @@ def worlds(cfg: EnvConfig, keys: list[str] | None = None) -> dict[str, EnvConfig
         raise ConfigError(f"sensitivity: {', '.join(map(repr, unknown))} {what} {RANDOMIZED_ENV_CONFIG.name} "
                           f"spreads; those are: {', '.join(spread)}")
     off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
-    rows = {"none": with_ranges(robust, off)}
-    rows |= {k: with_ranges(robust, off | {k: full[k]}) for k in keys}
-    rows["all"] = with_ranges(robust, off | {k: full[k] for k in spread})  # = robust when it spreads every range
-    return rows
+    drawn = {k: full[k] for k in spread}
+    none = with_ranges(robust, off)
+    every = with_ranges(robust, off | drawn)  # = robust when it spreads every range
+    if leave_out:
+        return {"all": every, **{f"all but {k}": with_ranges(robust, off | drawn | {k: off[k]}) for k in keys},
+                "none": none}
+    return {"none": none, **{k: with_ranges(robust, off | {k: full[k]}) for k in keys}, "all": every}
 
 
 def sign_test(more: int, fewer: int) -> float:
@@ -83,18 +90,19 @@ def holm(p: dict[str, float]) -> dict[str, float]:
 
 
 def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = 10, workers: int | None = None,
-                keys: list[str] | None = None, progress: bool = True) -> dict:
+                keys: list[str] | None = None, progress: bool = True, leave_out: bool = False) -> dict:
     """{row: {metrics…, "lost_more", "lost_fewer", "lost_p", "lost_p_holm", "by_scenario",
-    "lost_episodes"}} for ``agent_spec``. An int8 agent is quantised once, in the configured
-    world, so that every row runs the same integers."""
+    "lost_episodes"}} for ``agent_spec``, the changes against the first row (:func:`worlds`). An
+    int8 agent is quantised once, in the configured world, so that every row runs the same integers."""
     check_seeds("sensitivity", seeds)
     cfg = load_env_config(env_config)
-    rows = worlds(cfg, keys)
+    rows = worlds(cfg, keys, leave_out)
     agent_kw = {}
     if agent_spec.startswith("int8"):
         from sonarfollow.agents.base import make_agent
 
         agent_kw = {"quant_model": make_agent(agent_spec, nominal_config(cfg)).q}
+    drawn = rows["all"].randomization.ranges.model_dump(mode="json")  # a row's range as the whole world draws it
     out, ref = {}, None
     for name, row_cfg in rows.items():
         eps = run_suite(agent_spec, row_cfg, seeds, workers, agent_kw, progress=progress, desc=f"sensitivity {name}",
@@ -104,12 +112,13 @@ def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = 10,
         by = summarise_by_scenario(eps, bootstrap=0)
         more, fewer = int(np.sum(lost & ~ref)), int(np.sum(~lost & ref))
         out[name] = {**{m: by["overall"][m] for m in ROW_METRICS}, "episodes": len(eps),
-                     "range": row_cfg.randomization.ranges.model_dump(mode="json").get(name),
+                     "range": drawn.get(name.removeprefix("all but ")),
                      "lost_more": more, "lost_fewer": fewer, "lost_p": sign_test(more, fewer),
                      "by_scenario": {sc: {m: r[m] for m in ("rms_gap_m", "lost_rate")} for sc, r in by.items()
                                      if sc != "overall"},
                      "lost_episodes": [[e.scenario, e.seed] for e in eps if e.lost]}
-    adjusted = holm({name: r["lost_p"] for name, r in out.items() if name != "none"})
+    reference = next(iter(out))
+    adjusted = holm({name: r["lost_p"] for name, r in out.items() if name != reference})
     for name, r in out.items():
         r["lost_p_holm"] = adjusted.get(name)
     return out
@@ -120,14 +129,15 @@ def _pct(v: float) -> str:
 
 
 def table(results: dict) -> str:
-    """Overall metrics per row (the change in loss: episodes lost more / fewer than ``none``, the
-    Holm-adjusted p; * below ``ALPHA``), then the lost rate and RMS per scenario."""
+    """Overall metrics per row (the change in loss: episodes lost more / fewer than the first
+    row, the Holm-adjusted p; * below ``ALPHA``), then the lost rate and RMS per scenario."""
     lines = ["| randomised | range | RMS gap err [m] | in ±5 cm | collisions | target lost | lost more / fewer | "
              "p (Holm) | echoed |", "|---|---|---|---|---|---|---|---|---|"]
+    reference = next(iter(results))
     for name, r in results.items():
         rms = "—" if not math.isfinite(r["rms_gap_m"]) else f"{r['rms_gap_m']:.3f}"
         rng = "" if r["range"] is None or name in ("none", "all") else str(r["range"])
-        if name == "none":
+        if name == reference:
             change = p = ""
         else:
             change = f"{r['lost_more']} / {r['lost_fewer']}"
@@ -146,15 +156,15 @@ def table(results: dict) -> str:
 
 
 def main(agent: str, seeds: int, workers: int | None, out: str | None, env_config: str | None = None,
-         keys: str | None = None) -> int:
+         keys: str | None = None, leave_out: bool = False) -> int:
     names = None if keys is None else [k.strip() for k in keys.split(",") if k.strip()]
-    results = sensitivity(agent, env_config, seeds, workers, names)
-    print(f"{agent}: the suite's scenarios, {seeds} validation seeds each (from {SENSITIVITY_SEED_BASE:,}), one "
-          f"randomised range at a time")
+    results = sensitivity(agent, env_config, seeds, workers, names, leave_out=leave_out)
+    how = "every randomised range but one" if leave_out else "one randomised range at a time"
+    print(f"{agent}: the suite's scenarios, {seeds} validation seeds each (from {SENSITIVITY_SEED_BASE:,}), {how}")
     print(table(results))
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         meta = {"agent": agent, "seeds_per_scenario": seeds, "seed_base": SENSITIVITY_SEED_BASE,
-                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG)}
+                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG), "leave_out": leave_out}
         write_json(out, {"checked": meta, "rows": results})
     return 0

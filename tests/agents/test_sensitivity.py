@@ -35,6 +35,17 @@ def test_every_range_the_randomised_world_spreads_is_a_row():
     assert rows["all"] == robust_config(cfg)  # what `evaluate --robustness` runs
 
 
+def test_leave_one_out_rows_draw_every_range_but_their_own():
+    cfg = load_env_config()
+    rows = sens.worlds(cfg, ["mass_frac", "beam_width_frac"], leave_out=True)
+    assert list(rows) == ["all", "all but mass_frac", "all but beam_width_frac", "none"]
+    full, none = _params(rows["all"], 4), _params(rows["none"], 4)
+    for key in ("mass_frac", "beam_width_frac"):
+        row = _params(rows[f"all but {key}"], 4)
+        assert {k for k in row if row[k] != full[k]} == {FIELD[key]}
+        assert row[FIELD[key]] == none[FIELD[key]]
+
+
 def test_off_ranges_leave_a_partial_configs_own_values():
     cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.02, "temperature_c": 30.0},
                                      "motor": {"side_constant_scale": [1.05, 0.95]}})
