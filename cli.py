@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("sensitivity", help="the suite with one randomised range at a time: which uncertain "
                                            "parameter costs an agent what (validation seeds)")
     v.add_argument("--agent", default="ppo", help="as for evaluate (default: the shipped policy)")
-    v.add_argument("--seeds", type=int, default=10, help="validation seeds per scenario (default 10, at most 100)")
+    v.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20, at most 100)")
     v.add_argument("--ranges", default=None, help="comma-separated range keys (default: every range "
                                                   "configs/env/randomized.yaml spreads)")
     v.add_argument("--leave-out", action="store_true",

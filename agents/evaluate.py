@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sonarfollow.envs.config import EnvConfig, load_env_config
+from sonarfollow.envs.config import ConfigError, EnvConfig, load_env_config
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE, robust_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.jsonio import write_json
@@ -99,8 +99,6 @@ class Episode:
 def check_seeds(command: str, seeds, most: int = 100) -> None:
     """A command's seeds per scenario: an integer in 1..``most`` (its block of validation seeds)."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= most:
-        from sonarfollow.envs.config import ConfigError
-
         raise ConfigError(f"{command}: seeds must be an integer in 1..{most} (its block of validation seeds), "
                           f"got {seeds!r}")
 

@@ -16,9 +16,10 @@ randomised world, and two rows differ by that one parameter (common random numbe
 ``--leave-out`` runs the complement, for effects that only show together: ``all`` first (the
 reference), then ``all but <range>`` per range, then ``none``.
 
-A row's change in lost rate against ``none`` is tested pair by pair (the same (scenario, seed)):
-the episodes it loses that ``none`` keeps against those it keeps that ``none`` loses, an exact
-two-sided sign test (McNemar's), and the p-values Holm-adjusted over the rows. The seeds are
+A row's change in lost rate against the reference row (``none``; with ``--leave-out``, ``all``) is
+tested pair by pair (the same (scenario, seed)): the episodes it loses that the reference keeps
+against those it keeps that the reference loses, an exact two-sided sign test (McNemar's), the
+p-values Holm-adjusted over every other row (``all`` included; with ``--leave-out``, ``none``). The seeds are
 validation seeds of the command's own (:data:`~sonarfollow.agents.evaluate.SENSITIVITY_SEED_BASE`),
 apart from the suites and from every choice the training makes.
 """
@@ -30,8 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import SENSITIVITY_SEED_BASE, check_seeds, run_suite, summarise_by_scenario
-from sonarfollow.envs.config import ConfigError, EnvConfig, load_env_config
+from sonarfollow.agents.evaluate import (DEFAULT_SEEDS, SENSITIVITY_SEED_BASE, check_seeds, run_suite,
+                                         summarise_by_scenario)
+from sonarfollow.envs.config import CONFIG_DIR, ConfigError, EnvConfig, load_env_config
 from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, nominal_config, off_ranges, robust_config, with_ranges
 from sonarfollow.jsonio import write_json
 
@@ -77,7 +79,7 @@ def sign_test(more: int, fewer: int) -> float:
     if n == 0:
         return 1.0
     k = min(more, fewer)
-    return min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n)
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)  # integers: no overflow
 
 
 def holm(p: dict[str, float]) -> dict[str, float]:
@@ -89,11 +91,13 @@ def holm(p: dict[str, float]) -> dict[str, float]:
     return out
 
 
-def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = 10, workers: int | None = None,
+def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = DEFAULT_SEEDS, workers: int | None = None,
                 keys: list[str] | None = None, progress: bool = True, leave_out: bool = False) -> dict:
-    """{row: {metrics…, "lost_more", "lost_fewer", "lost_p", "lost_p_holm", "by_scenario",
-    "lost_episodes"}} for ``agent_spec``, the changes against the first row (:func:`worlds`). An
-    int8 agent is quantised once, in the configured world, so that every row runs the same integers."""
+    """{row: {metrics…, "episodes", "range", "lost_more", "lost_fewer", "lost_p", "lost_p_holm",
+    "by_scenario", "lost_episodes"}} for ``agent_spec``, the changes against the first row
+    (:func:`worlds`; its ``lost_p_holm`` is None). ``range``: the row's range as the whole
+    randomised world draws it — drawn alone, or (``all but``) the one left out. An int8 agent is
+    quantised once, in the configured world, so that every row runs the same integers."""
     check_seeds("sensitivity", seeds)
     cfg = load_env_config(env_config)
     rows = worlds(cfg, keys, leave_out)
@@ -165,6 +169,6 @@ def main(agent: str, seeds: int, workers: int | None, out: str | None, env_confi
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         meta = {"agent": agent, "seeds_per_scenario": seeds, "seed_base": SENSITIVITY_SEED_BASE,
-                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG), "leave_out": leave_out}
+                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG.relative_to(CONFIG_DIR.parent)), "leave_out": leave_out}
         write_json(out, {"checked": meta, "rows": results})
     return 0

@@ -60,15 +60,17 @@ def test_every_row_makes_the_same_draws_period_by_period():
     """Common random numbers hold through the episode, not only in its parameters: after some
     periods every row's stream is where the reference's is (the latency jitter included)."""
     cfg = load_env_config()
-    rows = sens.worlds(cfg)
-    states = {}
-    for name, row in rows.items():
-        rng = np.random.default_rng(11)
-        world = World(row, rng, "sharp_turn")
-        for k in range(40):
-            world.step_period(0.5, 0.3 + 0.01 * (k % 5))
-        states[name] = rng.bit_generator.state["state"]
-    assert all(v == states["none"] for v in states.values()), [k for k, v in states.items() if v != states["none"]]
+    rows = sens.worlds(cfg) | sens.worlds(cfg, leave_out=True)
+    for scenario in ("sharp_turn", "absent_then_appearing", "room_clutter"):
+        states = {}
+        for name, row in rows.items():
+            rng = np.random.default_rng(11)
+            world = World(row, rng, scenario)
+            for k in range(40):
+                world.step_period(0.5, 0.3 + 0.01 * (k % 5))
+            states[name] = rng.bit_generator.state["state"]
+        assert all(v == states["none"] for v in states.values()), \
+            (scenario, [k for k, v in states.items() if v != states["none"]])
 
 
 def test_a_row_differs_from_none_by_its_own_parameter_alone_at_the_full_worlds_value():
@@ -102,6 +104,7 @@ def test_the_sign_test_and_holms_adjustment_give_their_textbook_values():
     assert sens.sign_test(4, 0) == pytest.approx(0.125) and sens.sign_test(0, 4) == pytest.approx(0.125)
     assert sens.sign_test(6, 0) == pytest.approx(0.03125)
     assert sens.sign_test(5, 5) == 1.0
+    assert sens.sign_test(600, 600) == 1.0 and sens.sign_test(1200, 0) == 0.0  # big counts: no overflow
     assert sens.holm({"a": 0.01, "b": 0.04, "c": 0.03}) == pytest.approx({"a": 0.03, "c": 0.06, "b": 0.06})
 
 
@@ -122,3 +125,18 @@ def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsy
         assert (r["lost_more"], r["lost_fewer"]) == (len(lost - none), len(none - lost)), name
         assert r["lost_rate"] == pytest.approx(len(lost) / 9)
     assert rows["none"]["lost_p_holm"] is None and rows["all"]["lost_p_holm"] >= rows["all"]["lost_p"]
+
+
+def test_leave_out_compares_with_the_whole_world_and_names_the_range_left_out(tmp_path, capsys):
+    out = tmp_path / "lo.json"
+    assert sens.main("s-path", 1, 1, str(out), keys="mass_frac", leave_out=True) == 0
+    assert "every randomised range but one" in capsys.readouterr().out
+    data = json.load(open(out))
+    rows = data["rows"]
+    assert data["checked"]["leave_out"] is True and list(rows) == ["all", "all but mass_frac", "none"]
+    assert rows["all"]["lost_p_holm"] is None and rows["all"]["lost_more"] == rows["all"]["lost_fewer"] == 0
+    assert rows["all but mass_frac"]["range"] == 0.2
+    full = {tuple(x) for x in rows["all"]["lost_episodes"]}
+    for name in ("all but mass_frac", "none"):
+        lost = {tuple(x) for x in rows[name]["lost_episodes"]}
+        assert (rows[name]["lost_more"], rows[name]["lost_fewer"]) == (len(lost - full), len(full - lost))

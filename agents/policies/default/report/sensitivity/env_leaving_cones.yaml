@@ -1,0 +1,2 @@
+episode:
+  scenarios: [leaving_cones]

@@ -1,0 +1,2 @@
+episode:
+  scenarios: [absent_then_appearing, leaving_cones, sharp_turn]
