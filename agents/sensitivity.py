@@ -19,9 +19,10 @@ reference), then ``all but <range>`` per range, then ``none``.
 A row's change in lost rate against the reference row (``none``; with ``--leave-out``, ``all``) is
 tested pair by pair (the same (scenario, seed)): the episodes it loses that the reference keeps
 against those it keeps that the reference loses, an exact two-sided sign test (McNemar's), the
-p-values Holm-adjusted over every other row (``all`` included; with ``--leave-out``, ``none``). The seeds are
-validation seeds of the command's own (:data:`~sonarfollow.agents.evaluate.SENSITIVITY_SEED_BASE`),
-apart from the suites and from every choice the training makes.
+p-values Holm-adjusted over every other row (``all`` included; with ``--leave-out``, ``none``).
+The seeds are validation seeds of the command's own
+(:data:`~sonarfollow.agents.evaluate.SENSITIVITY_SEED_BASE`), apart from the suites and from every
+choice the training makes.
 """
 
 from __future__ import annotations
