@@ -72,7 +72,8 @@ def _compare(args) -> int:
 def _sensitivity(args) -> int:
     from sonarfollow.agents.sensitivity import main
 
-    return main(args.agent, args.seeds, args.workers, args.out, args.env_config, args.ranges, args.leave_out)
+    return main(args.agent, args.seeds, args.workers, args.out, args.env_config, args.ranges, args.leave_out,
+                args.groups)
 
 
 def _int8_check(args) -> int:
@@ -220,6 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "configs/env/randomized.yaml spreads)")
     v.add_argument("--leave-out", action="store_true",
                    help="the complement: every range drawn but one (the whole randomised world is the reference)")
+    v.add_argument("--groups", action="store_true",
+                   help="two rows instead: the robot's, drive's and floor's ranges together, the sonars' together")
     v.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     v.add_argument("--out", default=None, help="write the results as JSON here")
     v.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (its configured "

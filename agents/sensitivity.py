@@ -14,7 +14,8 @@ randomised world, and two rows differ by that one parameter (common random numbe
 * ``all``: the whole randomised world (what ``evaluate --robustness`` runs, on other seeds).
 
 ``--leave-out`` runs the complement, for effects that only show together: ``all`` first (the
-reference), then ``all but <range>`` per range, then ``none``.
+reference), then ``all but <range>`` per range, then ``none``. ``--groups`` draws the robot's,
+drive's and floor's ranges together, and the sonars' (:data:`SENSING`) together.
 
 A row's change in lost rate against the reference row (``none``; with ``--leave-out``, ``all``) is
 tested pair by pair (the same (scenario, seed)): the episodes it loses that the reference keeps
@@ -39,6 +40,10 @@ from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, nominal_config, o
 from sonarfollow.jsonio import write_json
 
 ROW_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "echo_frac")
+SENSING = ("beam_width_frac", "max_incidence_deg", "corner_echo_range_m", "sonar_noise_std_m", "mount_yaw_deg",
+           "mount_offset_m", "temperature_c")
+"""The ranges of the sonars (temperature: the speed of sound); ``groups`` rows draw these, or all
+the others (robot, drive, floor, latency)."""
 ALPHA = 0.05
 """A row's change in loss is marked when its Holm-adjusted p-value is below this."""
 
@@ -49,12 +54,25 @@ def spread_ranges(cfg: EnvConfig, robust: EnvConfig) -> list[str]:
     return [k for k in off if full[k] != off[k]]
 
 
-def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = False) -> dict[str, EnvConfig]:
+def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = False,
+           groups: bool = False) -> dict[str, EnvConfig]:
     """Row name → its world, the reference first. One at a time: ``none``, one row per range
     (``keys``, default every range the randomised world spreads), ``all``. ``leave_out``: ``all``,
-    one row ``all but <range>`` per range (every other range drawn), ``none``."""
+    one row ``all but <range>`` per range (every other range drawn), ``none``. ``groups``: ``none``,
+    ``drive and floor`` (every spread range but the sonars'), ``sensing`` (:data:`SENSING`), ``all``."""
     robust = robust_config(cfg)
     spread = spread_ranges(cfg, robust)
+    if groups:
+        if keys is not None or leave_out:
+            raise ConfigError("sensitivity: --groups draws fixed groups of ranges; it takes neither --ranges nor "
+                              "--leave-out")
+        off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
+        sensing = [k for k in spread if k in SENSING]
+        drive = [k for k in spread if k not in SENSING]
+        return {"none": with_ranges(robust, off),
+                "drive and floor": with_ranges(robust, off | {k: full[k] for k in drive}),
+                "sensing": with_ranges(robust, off | {k: full[k] for k in sensing}),
+                "all": with_ranges(robust, off | {k: full[k] for k in spread})}
     if keys is None:
         keys = spread
     if not keys:
@@ -93,7 +111,8 @@ def holm(p: dict[str, float]) -> dict[str, float]:
 
 
 def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = DEFAULT_SEEDS, workers: int | None = None,
-                keys: list[str] | None = None, progress: bool = True, leave_out: bool = False) -> dict:
+                keys: list[str] | None = None, progress: bool = True, leave_out: bool = False,
+                groups: bool = False) -> dict:
     """{row: {metrics…, "episodes", "range", "lost_more", "lost_fewer", "lost_p", "lost_p_holm",
     "by_scenario", "lost_episodes"}} for ``agent_spec``, the changes against the first row
     (:func:`worlds`; its ``lost_p_holm`` is None). ``range``: the row's range as the whole
@@ -101,7 +120,7 @@ def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = DEF
     quantised once, in the configured world, so that every row runs the same integers."""
     check_seeds("sensitivity", seeds)
     cfg = load_env_config(env_config)
-    rows = worlds(cfg, keys, leave_out)
+    rows = worlds(cfg, keys, leave_out, groups)
     agent_kw = {}
     if agent_spec.startswith("int8"):
         from sonarfollow.agents.base import make_agent
@@ -161,15 +180,17 @@ def table(results: dict) -> str:
 
 
 def main(agent: str, seeds: int, workers: int | None, out: str | None, env_config: str | None = None,
-         keys: str | None = None, leave_out: bool = False) -> int:
+         keys: str | None = None, leave_out: bool = False, groups: bool = False) -> int:
     names = None if keys is None else [k.strip() for k in keys.split(",") if k.strip()]
-    results = sensitivity(agent, env_config, seeds, workers, names, leave_out=leave_out)
-    how = "every randomised range but one" if leave_out else "one randomised range at a time"
+    results = sensitivity(agent, env_config, seeds, workers, names, leave_out=leave_out, groups=groups)
+    how = ("the drive and floor's ranges, then the sonars'" if groups else
+           "every randomised range but one" if leave_out else "one randomised range at a time")
     print(f"{agent}: the suite's scenarios, {seeds} validation seeds each (from {SENSITIVITY_SEED_BASE:,}), {how}")
     print(table(results))
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         meta = {"agent": agent, "seeds_per_scenario": seeds, "seed_base": SENSITIVITY_SEED_BASE,
-                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG.relative_to(CONFIG_DIR.parent)), "leave_out": leave_out}
+                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG.relative_to(CONFIG_DIR.parent)), "leave_out": leave_out,
+                "groups": groups}
         write_json(out, {"checked": meta, "rows": results})
     return 0

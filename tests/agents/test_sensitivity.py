@@ -46,6 +46,19 @@ def test_leave_one_out_rows_draw_every_range_but_their_own():
         assert row[FIELD[key]] == none[FIELD[key]]
 
 
+def test_the_groups_split_the_spread_ranges_between_drive_and_sensing():
+    cfg = load_env_config()
+    rows = sens.worlds(cfg, groups=True)
+    assert list(rows) == ["none", "drive and floor", "sensing", "all"]
+    full, none = _params(rows["all"], 6), _params(rows["none"], 6)
+    sensing = {FIELD[k] for k in sens.SENSING}
+    for name, drawn in (("sensing", sensing), ("drive and floor", {f for f in FIELD.values() if f} - sensing)):
+        row = _params(rows[name], 6)
+        assert all(row[f] == (full[f] if f in drawn else none[f]) for f in FIELD.values() if f), name
+    with pytest.raises(ConfigError, match="--groups draws fixed groups"):
+        sens.worlds(cfg, ["mass_frac"], groups=True)
+
+
 def test_off_ranges_leave_a_partial_configs_own_values():
     cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.02, "temperature_c": 30.0},
                                      "motor": {"side_constant_scale": [1.05, 0.95]}})
@@ -60,7 +73,7 @@ def test_every_row_makes_the_same_draws_period_by_period():
     """Common random numbers hold through the episode, not only in its parameters: after some
     periods every row's stream is where the reference's is (the latency jitter included)."""
     cfg = load_env_config()
-    rows = sens.worlds(cfg) | sens.worlds(cfg, leave_out=True)
+    rows = sens.worlds(cfg) | sens.worlds(cfg, leave_out=True) | sens.worlds(cfg, groups=True)
     for scenario in ("sharp_turn", "absent_then_appearing", "room_clutter"):
         states = {}
         for name, row in rows.items():
