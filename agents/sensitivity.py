@@ -62,17 +62,17 @@ def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = Fals
     ``drive and floor`` (every spread range but the sonars'), ``sensing`` (:data:`SENSING`), ``all``."""
     robust = robust_config(cfg)
     spread = spread_ranges(cfg, robust)
+    off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
+
+    def drawing(names) -> EnvConfig:
+        return with_ranges(robust, off | {k: full[k] for k in names})
+
     if groups:
         if keys is not None or leave_out:
             raise ConfigError("sensitivity: --groups draws fixed groups of ranges; it takes neither --ranges nor "
                               "--leave-out")
-        off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
-        sensing = [k for k in spread if k in SENSING]
-        drive = [k for k in spread if k not in SENSING]
-        return {"none": with_ranges(robust, off),
-                "drive and floor": with_ranges(robust, off | {k: full[k] for k in drive}),
-                "sensing": with_ranges(robust, off | {k: full[k] for k in sensing}),
-                "all": with_ranges(robust, off | {k: full[k] for k in spread})}
+        return {"none": drawing([]), "drive and floor": drawing([k for k in spread if k not in SENSING]),
+                "sensing": drawing([k for k in spread if k in SENSING]), "all": drawing(spread)}
     if keys is None:
         keys = spread
     if not keys:
@@ -82,14 +82,11 @@ def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = Fals
         what = "is not a range" if len(unknown) == 1 else "are not ranges"
         raise ConfigError(f"sensitivity: {', '.join(map(repr, unknown))} {what} {RANDOMIZED_ENV_CONFIG.name} "
                           f"spreads; those are: {', '.join(spread)}")
-    off, full = off_ranges(cfg), robust.randomization.ranges.model_dump(mode="json")
-    drawn = {k: full[k] for k in spread}
-    none = with_ranges(robust, off)
-    every = with_ranges(robust, off | drawn)  # = robust when it spreads every range
+    # drawing(spread) = robust when it spreads every range
     if leave_out:
-        return {"all": every, **{f"all but {k}": with_ranges(robust, off | drawn | {k: off[k]}) for k in keys},
-                "none": none}
-    return {"none": none, **{k: with_ranges(robust, off | {k: full[k]}) for k in keys}, "all": every}
+        return {"all": drawing(spread), **{f"all but {k}": drawing([j for j in spread if j != k]) for k in keys},
+                "none": drawing([])}
+    return {"none": drawing([]), **{k: drawing([k]) for k in keys}, "all": drawing(spread)}
 
 
 def sign_test(more: int, fewer: int) -> float:
