@@ -137,18 +137,27 @@ def board_of_elf(elf: str | Path) -> str:
 
 _SUMMARY = re.compile(r"harness: stopped \(state (\d+)\) at cycle (\d+); resets (\d+); "
                       r"steps (\d+), asleep (\d+) for (\d+) cycles")
+_SRAM = re.compile(r"harness: sram never written (\d+) B of (\d+) at 0x[0-9a-f]+\.\.0x[0-9a-f]+; "
+                   r"static data below (\d+) B, stack above (\d+) B")
+
+
+def _last(pattern: re.Pattern, text: str, keys: tuple[str, ...]) -> dict[str, int]:
+    m = None
+    for m in pattern.finditer(text):
+        pass
+    return {} if m is None else dict(zip(keys, (int(v) for v in m.groups())))
 
 
 def parse_summary(stderr: str) -> dict[str, int]:
-    """The harness's last stderr line: where the simulation stopped and how it slept (the step
-    counts are since the last reset). Empty when there is none (a harness killed mid-run)."""
-    m = None
-    for m in _SUMMARY.finditer(stderr):
-        pass
-    if m is None:
-        return {}
-    keys = ("state", "cycle", "resets", "steps", "sleep_steps", "sleep_cycles")
-    return dict(zip(keys, (int(v) for v in m.groups())))
+    """The harness's last stderr lines: where the simulation stopped and how it slept (the step
+    counts are since the last reset), and the SRAM the run never wrote (``sram_free``, of
+    ``sram_b``), with what lies below it (``static_b``: .data, .bss, .noinit) and above it
+    (``stack_b``: the deepest the stack reached since power-on, interrupts included). Empty
+    when there is none (a harness killed mid-run)."""
+    out = _last(_SUMMARY, stderr, ("state", "cycle", "resets", "steps", "sleep_steps", "sleep_cycles"))
+    if out:
+        out.update(_last(_SRAM, stderr, ("sram_free", "sram_b", "static_b", "stack_b")))
+    return out
 
 
 class FirmwareAgent:
@@ -244,12 +253,16 @@ class FirmwareAgent:
         return self.boots[-1] if self.boots else ""
 
     def episode_stats(self) -> dict:
-        """Median cycles per inference and per control step over the periods it drove."""
+        """At the end of an episode: median cycles per inference and per control step over the
+        periods it drove, and the deepest the stack went (``stack_b``; the harness is closed
+        for it, and the next :meth:`reset` starts a new one anyway)."""
+        self.close()
         run = [t for t in self.telemetry if t.mode == 0]
-        if not run:
-            return {}
-        return {"infer_cycles": int(np.median([t.infer_cycles for t in run])),
-                "step_cycles": int(np.median([t.step_cycles for t in run]))}
+        out = {"stack_b": self.run_summary["stack_b"]} if "stack_b" in self.run_summary else {}
+        if run:
+            out.update(infer_cycles=int(np.median([t.infer_cycles for t in run])),
+                       step_cycles=int(np.median([t.step_cycles for t in run])))
+        return out
 
     def observe(self, info: dict) -> None:
         self._echo = tuple(info["echo_us"])
@@ -264,6 +277,18 @@ class FirmwareAgent:
         self._steps += 1
         left, right = self._until_motor()
         return np.array([left / PWM_MAX, right / PWM_MAX], dtype=np.float32)
+
+
+PEAK_STATS = ("stack_b",)
+"""Episode statistics a suite summarises by their maximum (the others by their median)."""
+
+
+def summarise_stats(per_episode: list[dict]) -> dict[str, int]:
+    """A suite's firmware statistics from its episodes' :meth:`FirmwareAgent.episode_stats`:
+    the median of the cycle counts, the maximum of the stack depth."""
+    keys = sorted({k for x in per_episode for k in x})
+    pick = lambda k, v: max(v) if k in PEAK_STATS else statistics.median(v)  # noqa: E731
+    return {k: int(pick(k, [x[k] for x in per_episode if k in x])) for k in keys}
 
 
 # -- timing (``sonarfollow bench --firmware N --suite-workers 1 2``) ----------------------------

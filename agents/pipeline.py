@@ -15,7 +15,6 @@ import json
 import math
 import shlex
 import shutil
-import statistics
 import subprocess
 import sys
 import time
@@ -155,7 +154,9 @@ class Pipeline:
         extra = [e.extra for e in eps if e.extra]
         summary = {"overall": by["overall"], "by_scenario": by}
         if extra:
-            summary["firmware"] = {k: int(statistics.median(x[k] for x in extra)) for k in extra[0]}
+            from sonarfollow.agents.firmware_agent import summarise_stats
+
+            summary["firmware"] = summarise_stats(extra)
         return summary
 
     @property

@@ -96,6 +96,10 @@ def write_report(pipe) -> Path:
         if cyc:
             lines += ["", f"cycles (median, in the loop): {cyc['infer_cycles']} per inference, "
                       f"{cyc['step_cycles']} per control step (of 960,000 in a 60 ms period at 16 MHz)"]
+        if cyc and "stack_b" in cyc and "policy" in fw:
+            used = fw["policy"]["sram_bytes"] + cyc["stack_b"]
+            lines += ["", f"stack (deepest over the suite's episodes in the loop, interrupts included): "
+                      f"{cyc['stack_b']} B; with the static SRAM {used} B of {UNO.sram_b:,} ({100 * used / UNO.sram_b:.1f} %)"]
         lines.append("")
     lines += ["## Stages", "", "| stage | seconds |", "|---|---|"]
     lines += [f"| {k} | {v['seconds']} |" for k, v in st.items()]

@@ -17,7 +17,14 @@
  * ends it. With uart_fd (an open file descriptor, e.g. a pseudo-terminal's master), every byte
  * the firmware's UART sends is also written there, as a real board's serial line would carry it.
  * Built per board (make sim BOARD=<name>: sim/harness-<name>) from the generated board header.
- * A forward/reverse driver with both pins of a side high (a shorted bridge) stops the run. */
+ * A forward/reverse driver with both pins of a side high (a shorted bridge) stops the run.
+ *
+ * Stack depth: before the first instruction the harness paints the whole SRAM with PAINT (a
+ * real chip's SRAM powers up with arbitrary contents; the C runtime then writes .data and
+ * clears .bss, and simavr keeps SRAM across a watchdog reset, as the chip does). When the run
+ * ends, the longest run of bytes still holding PAINT is the gap no code ever wrote: between the
+ * static data and the deepest the stack reached, interrupts included. Its size and where it
+ * ends go on a second stderr line, "harness: sram never written ..." (sram_report). */
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -42,6 +49,7 @@
 #define ECHO_DELAY_US 460.0   /* trigger fall to echo rise of a real module */
 #define NO_ECHO_US 38000.0    /* echo held high when nothing returns */
 #define F_CPU_MHZ (SF_F_CPU_HZ / 1e6)
+#define PAINT 0xC5            /* what SRAM holds at power-on here (any byte the code rarely writes) */
 
 static avr_t *avr;
 static avr_irq_t *echo_irq[2];
@@ -49,6 +57,31 @@ static double width_us[2];
 static int trig_level[2];
 static char line[256];
 static size_t line_len;
+
+/* SRAM is data space ioend+1 .. ramend (0x100 .. 0x8FF on the ATmega328P) */
+static void paint_sram(void)
+{
+    memset(avr->data + avr->ioend + 1, PAINT, (size_t)(avr->ramend - avr->ioend));
+}
+
+/* The longest run of PAINT bytes in SRAM: [gap_lo, gap_hi). The stack grows down from ramend,
+ * so it reached at most ramend - gap_hi + 1 bytes deep. A run's end byte that the code wrote
+ * with PAINT itself would lengthen the gap by that byte: a 1-in-256 overstatement of free
+ * SRAM by a byte or so, not a hidden stack. */
+static void sram_report(void)
+{
+    unsigned lo = avr->ioend + 1u, best_lo = lo, best_len = 0, run = 0;
+    for (unsigned a = lo; a <= avr->ramend; a++) {
+        run = avr->data[a] == PAINT ? run + 1 : 0;
+        if (run > best_len) {
+            best_len = run;
+            best_lo = a + 1 - run;
+        }
+    }
+    unsigned sram = avr->ramend - avr->ioend;
+    fprintf(stderr, "harness: sram never written %u B of %u at 0x%04x..0x%04x; static data below %u B, stack above %u B\n",
+            best_len, sram, best_lo, best_lo + best_len, best_lo - lo, avr->ramend + 1u - (best_lo + best_len));
+}
 
 static avr_cycle_count_t echo_fall(avr_t *a, avr_cycle_count_t when, void *param)
 {
@@ -111,6 +144,7 @@ static void no_level_poll(void)
 static void summary(int state)
 {
     fflush(stdout);
+    sram_report();
     fprintf(stderr, "harness: stopped (state %d) at cycle %llu; resets %lu; steps %llu, asleep %llu for %llu cycles\n",
             state, (unsigned long long)avr->cycle, resets, steps, sleep_steps, sleep_cycles);
 }
@@ -235,6 +269,7 @@ int main(int argc, char **argv)
     avr->log = LOG_ERROR;
     avr->sleep = no_realtime_sleep;
     avr_load_firmware(avr, &fw);
+    paint_sram();
 
     uint32_t flags = 0;
     avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);

@@ -18,6 +18,20 @@ def make_firmware(build_dir: Path, *args: str) -> Path:
     return build_dir / "sonarfollow.elf"
 
 
+def sram_of(harness, elf: Path, seconds: float = 2.0) -> dict:
+    """Run ``elf`` in the harness for ``seconds`` of constant echoes; its summary
+    (``parse_summary``), which must carry the SRAM line: ``static_b``, ``stack_b``, ..."""
+    from sonarfollow.agents.firmware_agent import parse_summary
+
+    periods = int(seconds / 0.06) + 2
+    res = subprocess.run([str(harness), str(elf), str(seconds)], input="E 1500 1600\n" * periods, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    s = parse_summary(res.stderr)
+    assert {"sram_free", "sram_b", "static_b", "stack_b"} <= s.keys(), res.stderr
+    return s
+
+
 def spath_params() -> dict[str, int]:
     """The integer S-path controller's ``#define SF_SP_<NAME> <value>`` constants."""
     text = (FIRMWARE_DIR / "sonarfollow" / "src" / "generated" / "sf_spath_params.h").read_text()

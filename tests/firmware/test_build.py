@@ -8,7 +8,7 @@ import pytest
 
 from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
 from sonarfollow.contract import UNO
-from tests.firmware.conftest import make_firmware, spath_params
+from tests.firmware.conftest import make_firmware, spath_params, sram_of
 
 GOAL = (UNO.firmware_flash_goal_b, UNO.firmware_sram_goal_b)
 
@@ -37,18 +37,22 @@ def test_s_path_build_meets_the_goal(tmp_path):
     assert flash <= GOAL[0] and sram <= GOAL[1]
 
 
-def test_largest_actor_build_meets_the_goal(tmp_path):
+def test_largest_actor_build_meets_the_goal(tmp_path, harness):
     """12->32->32->2, the largest actor of the default observation (agents/actor.py's width
-    limit), builds within the flash and SRAM goals: the kernel's code size is budgeted here."""
+    limit), builds within the flash and SRAM goals: the kernel's code size is budgeted here.
+    Its static SRAM and deepest stack on the simulated chip stay within the SRAM goal too."""
     from sonarfollow.export.avrbench import random_model
     from sonarfollow.export.cgen import render_header
 
     q = random_model(12, (32, 32))
     header = tmp_path / "sf_policy_data.h"
     header.write_text(render_header(q, "test", q.source_digest, "<largest>"))
-    flash, sram = _sizes(make_firmware(tmp_path / "largest", f"POLICY={header}"))
-    print(f"12->32->32->2 build: {flash} B flash, {sram} B static SRAM")
+    elf = make_firmware(tmp_path / "largest", f"POLICY={header}")
+    flash, sram = _sizes(elf)
+    s = sram_of(harness, elf)
+    print(f"12->32->32->2 build: {flash} B flash, {sram} B static SRAM, {s['stack_b']} B stack")
     assert flash <= GOAL[0] and sram <= GOAL[1]
+    assert s["static_b"] == sram and sram + s["stack_b"] <= GOAL[1]
 
 
 def test_size_check_fails_over_the_hard_limits(policy_elf):

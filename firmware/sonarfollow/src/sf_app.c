@@ -483,6 +483,14 @@ void sf_app_period(void)
         }
     }
 #endif
+#ifdef SF_TEST_STACK_BYTES
+    { /* fault injection for the stack-depth test: this many bytes more stack, written once */
+        volatile uint8_t deep[SF_TEST_STACK_BYTES];
+        for (uint16_t i = 0; i < sizeof deep; i++) {
+            deep[i] = (uint8_t)i;
+        }
+    }
+#endif
     wdt_reset();
     sf_motor_set(s_pwm[0], s_pwm[1]); /* the action of the readings of the last period */
     s_read[0] = sf_sonar_measure(0);
