@@ -83,9 +83,15 @@ def _int8_check(args) -> int:
 
 
 def _ship(args) -> int:
+    from sonarfollow.export.actor import DEFAULT_MODEL
     from sonarfollow.export.ship import ship
 
+    report = DEFAULT_MODEL.parent / "report"
+    stale = report.exists()
     print(f"shipped {ship(args.run)} (and firmware/sonarfollow/src/generated/sf_policy_data.h)")
+    if stale:
+        print(f"removed {report}: it reported the policy shipped before; `make run ARGS=--from-shipped` "
+              "evaluates this one")
     return 0
 
 

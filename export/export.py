@@ -61,7 +61,7 @@ def _file_mode() -> int:
     return 0o666 & ~umask
 
 
-def _write_atomic(files: dict[Path, str | bytes]) -> None:
+def write_atomic(files: dict[Path, str | bytes]) -> None:
     """Write the files as one unit: every temporary is written first, beside its target, and
     only when all are complete are they renamed into place, so a failure while writing leaves
     the previous set (header and its JSON) untouched, never a mix of old and new."""
@@ -146,9 +146,11 @@ def quantize_model(actor: ActorMLP, env_cfg, model_path: Path | None = None, qat
     return q, calibration_observations(actor, env_cfg), record
 
 
-def build_c_export(model: str | Path | None = None, env_config: str | None = None, qat: bool | str | None = None):
+def build_c_export(model: str | Path | None = None, env_config: str | None = None, qat: bool | str | None = None,
+                   shown_as: str | Path | None = None):
     """Quantise and render, all in memory: (QuantModel, header text, metadata). ``qat``: see
-    :func:`quantize_model`."""
+    :func:`quantize_model`. ``shown_as``: the model's path as the header and the metadata name
+    it (default: its own; ``ship`` exports a run's model under the path it is shipped to)."""
     path = resolve_model(model)
     actor = fold_normalisation(load_actor(path))  # VecNormalize statistics into the first layer
     env_cfg = load_env_config(env_config)
@@ -156,7 +158,8 @@ def build_c_export(model: str | Path | None = None, env_config: str | None = Non
     check_budget(q)
     sha = _sha256(path)
     root = Path(__file__).resolve().parent.parent
-    shown = path.resolve().relative_to(root) if path.resolve().is_relative_to(root) else path
+    named = Path(shown_as) if shown_as is not None else path
+    shown = named.resolve().relative_to(root) if named.resolve().is_relative_to(root) else named
     header = render_header(q, "sonarfollow export", sha, str(shown))
     meta = {
         "model": str(shown), "model_sha256": sha, "actor_digest": actor.digest(), "sizes": q.sizes,
@@ -184,7 +187,7 @@ def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | No
     out = Path(out_dir)
     _check_folder(out)
     q, header, meta = build_c_export(model, env_config, qat)
-    _write_atomic({out / HEADER_NAME: header, out / "policy.json": dumps(meta)})
+    write_atomic({out / HEADER_NAME: header, out / "policy.json": dumps(meta)})
     return meta
 
 
@@ -212,7 +215,7 @@ def export_onnx(model: str | Path | None, out_dir: str | Path) -> dict:
         err = check_onnx(tmp_path, actor)
         data = tmp_path.read_bytes()
     meta = {"model": str(path), "model_sha256": _sha256(path), "onnx_max_abs_error": err}
-    _write_atomic({out / "policy.onnx": data, out / "policy_onnx.json": dumps(meta)})
+    write_atomic({out / "policy.onnx": data, out / "policy_onnx.json": dumps(meta)})
     return meta
 
 

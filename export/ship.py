@@ -11,14 +11,21 @@ import yaml
 
 from sonarfollow.contract import GENERATED_DIR
 from sonarfollow.export.actor import DEFAULT_MODEL, resolve_model
-from sonarfollow.export.export import export_c
-from sonarfollow.jsonio import read_json, write_json
+from sonarfollow.export.cgen import HEADER_NAME
+from sonarfollow.export.export import build_c_export, write_atomic
+from sonarfollow.jsonio import dumps, read_json
 
 
 def ship(run_dir: str | Path) -> Path:
     """Make a training run's best model the shipped default: copy it with a record of how it
     was made (config, commit, seed, training time, suite metrics) and re-export the firmware's
-    header from it."""
+    header from it.
+
+    One transaction: the export is made from the run's own files first, so a model the Uno
+    cannot hold (or any other export error) changes nothing; then the model, its record, its
+    config and the header with its JSON replace the old set together. The shipped report
+    (``report/`` beside the model: the evaluations of the policy shipped before) is removed,
+    not left to describe a policy that is no longer the one shipped."""
     run = Path(run_dir)
     model = resolve_model(run)
     for need in ("meta.json", "config.yaml"):  # everything read before anything is replaced
@@ -28,15 +35,10 @@ def ship(run_dir: str | Path) -> Path:
     final = meta.get("final")  # the run's own report: under the pipeline's stage names, as below
     if final is not None:
         final = {"baseline": final["s-path"], "evaluate": final["ppo"]}
-    dest = DEFAULT_MODEL.parent
-    dest.mkdir(parents=True, exist_ok=True)
-    tmp = dest / "policy.zip.tmp"
-    shutil.copyfile(model, tmp)
-    tmp.replace(DEFAULT_MODEL)
+    config_text = (run / "config.yaml").read_text()
     record = {"source_run": str(run), "model": model.name, "commit": meta.get("commit"), "seed": meta.get("seed"),
               "train_seconds": meta.get("train_seconds"), "steps": meta.get("steps"),
-              "best_step": meta.get("best_step"), "final_suite": final,
-              "config": yaml.safe_load((run / "config.yaml").read_text())}
+              "best_step": meta.get("best_step"), "final_suite": final, "config": yaml.safe_load(config_text)}
     stages = run.parent / "stages.json"  # trained by `sonarfollow run`: its evaluations too
     if stages.is_file():
         st = read_json(stages)
@@ -44,10 +46,12 @@ def ship(run_dir: str | Path) -> Path:
         if "seeds" in st:  # a record of every seed trained beside the shipped one
             record["all_seeds"] = st["seeds"]["result"]
             record["training"] = st["train"]["result"].get("seeds")
-    write_json(dest / "record.json", record)
-    # the run's config beside the model, as in a run folder: what QAT reads the training world from
-    tmp = dest / "config.yaml.tmp"
-    shutil.copyfile(run / "config.yaml", tmp)
-    tmp.replace(dest / "config.yaml")
-    export_c(DEFAULT_MODEL, GENERATED_DIR)
+    # the run's config.yaml is beside its model: QAT fine-tunes in the training world it names,
+    # as it will beside the shipped copy (the same bytes)
+    _, header, export_meta = build_c_export(model, shown_as=DEFAULT_MODEL)
+    dest = DEFAULT_MODEL.parent
+    write_atomic({DEFAULT_MODEL: model.read_bytes(), dest / "record.json": dumps(record),
+                  dest / "config.yaml": config_text, GENERATED_DIR / HEADER_NAME: header,
+                  GENERATED_DIR / "policy.json": dumps(export_meta)})
+    shutil.rmtree(dest / "report", ignore_errors=True)
     return DEFAULT_MODEL
