@@ -83,15 +83,13 @@ def _int8_check(args) -> int:
 
 
 def _ship(args) -> int:
-    from sonarfollow.export.actor import DEFAULT_MODEL
     from sonarfollow.export.ship import ship
 
-    report = DEFAULT_MODEL.parent / "report"
-    stale = report.exists()
-    print(f"shipped {ship(args.run)} (and firmware/sonarfollow/src/generated/sf_policy_data.h)")
-    if stale:
-        print(f"removed {report}: it reported the policy shipped before; `make run ARGS=--from-shipped` "
-              "evaluates this one")
+    model, moved = ship(args.run)
+    print(f"shipped {model} (and firmware/sonarfollow/src/generated/sf_policy_data.h)")
+    if moved:
+        print(f"moved the previous policy's report to {moved}; `make run ARGS=--from-shipped` evaluates this one "
+              "(into runs/run__default__shipped/)")
     return 0
 
 

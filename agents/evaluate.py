@@ -151,9 +151,9 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
     if seen and unseen_run >= LOSS_MIN_PERIODS:
         ep.reacquire_s.append(math.inf)  # lost to the end
     ep.trace = tr
-    stats = getattr(agent, "episode_stats", None)
-    if stats is not None:
-        ep.extra = stats()
+    end = getattr(agent, "end_episode", None)  # an agent with a process of its own (the firmware's harness)
+    if end is not None:
+        ep.extra = end()
     return ep
 
 
@@ -373,6 +373,17 @@ def multi_seed_table(per_seed: dict[str, dict[str, float]], label: str = "PPO") 
     return "\n".join(lines)
 
 
+def firmware_stats(eps: list[Episode]) -> dict[str, int]:
+    """The firmware in the loop's suite statistics (cycles, the deepest stack:
+    ``firmware_agent.summarise_stats``); empty for an agent without any."""
+    extra = [e.extra for e in eps if e.extra]
+    if not extra:
+        return {}
+    from sonarfollow.agents.firmware_agent import summarise_stats
+
+    return summarise_stats(extra)
+
+
 def write_results(eps: list[Episode], out_dir: str | Path, label: str, env_cfg: EnvConfig) -> dict:
     from sonarfollow.agents import plots
 
@@ -381,6 +392,9 @@ def write_results(eps: list[Episode], out_dir: str | Path, label: str, env_cfg: 
     by = summarise_by_scenario(eps)
     data = {"agent": label, "metrics": by,
             "episodes": [{k: v for k, v in e.__dict__.items() if k != "trace"} for e in eps]}
+    fw = firmware_stats(eps)
+    if fw:
+        data["firmware"] = fw
     write_json(out / "metrics.json", data)
     (out / "metrics.md").write_text(f"# {label}\n\n{markdown_table(by)}\n")
     plots.gap_over_time(eps, env_cfg, out / "gap.png", title=label)
@@ -400,5 +414,9 @@ def evaluate(agent_spec: str, env_config: str | None = None, seeds: int = DEFAUL
     by = write_results(eps, out_dir, label, env_cfg)
     print(f"{label}: {len(eps)} episodes ({seeds} seeds × {len(env_cfg.episode.scenarios)} scenarios)")
     print(markdown_table(by))
+    fw = firmware_stats(eps)
+    if fw:
+        print(f"firmware: {fw.get('infer_cycles')} cycles per inference (median), deepest stack "
+              f"{fw.get('stack_b')} B over {fw['stack_episodes']} of {len(eps)} episodes")
     print(f"results in {out_dir}/ (metrics.json, metrics.md, gap.png, trajectories.png)")
     return by

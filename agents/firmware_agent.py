@@ -252,10 +252,11 @@ class FirmwareAgent:
     def boot(self) -> str:
         return self.boots[-1] if self.boots else ""
 
-    def episode_stats(self) -> dict:
-        """At the end of an episode: median cycles per inference and per control step over the
-        periods it drove, and the deepest the stack went (``stack_b``; the harness is closed
-        for it, and the next :meth:`reset` starts a new one anyway)."""
+    def end_episode(self) -> dict:
+        """The episode is over (``run_episode`` calls this last): close the harness, and return
+        the median cycles per inference and per control step over the periods it drove and the
+        deepest the stack went (``stack_b``, from the closed harness's summary). The next
+        :meth:`reset` starts a new harness."""
         self.close()
         run = [t for t in self.telemetry if t.mode == 0]
         out = {"stack_b": self.run_summary["stack_b"]} if "stack_b" in self.run_summary else {}
@@ -284,11 +285,15 @@ PEAK_STATS = ("stack_b",)
 
 
 def summarise_stats(per_episode: list[dict]) -> dict[str, int]:
-    """A suite's firmware statistics from its episodes' :meth:`FirmwareAgent.episode_stats`:
-    the median of the cycle counts, the maximum of the stack depth."""
+    """A suite's firmware statistics from its episodes' :meth:`FirmwareAgent.end_episode`:
+    the median of the cycle counts, the maximum of the stack depth, and over how many episodes
+    the stack was measured (``stack_episodes``: a harness killed before its summary gives
+    none)."""
     keys = sorted({k for x in per_episode for k in x})
     pick = lambda k, v: max(v) if k in PEAK_STATS else statistics.median(v)  # noqa: E731
-    return {k: int(pick(k, [x[k] for x in per_episode if k in x])) for k in keys}
+    out = {k: int(pick(k, [x[k] for x in per_episode if k in x])) for k in keys}
+    out["stack_episodes"] = sum("stack_b" in x for x in per_episode)
+    return out
 
 
 # -- timing (``sonarfollow bench --firmware N --suite-workers 1 2``) ----------------------------
@@ -319,8 +324,8 @@ def bench_firmware(episodes: int = 3, suite_workers: tuple[int, ...] = (), seed:
     try:
         for k in range(episodes):
             t0, (py0, h0) = time.perf_counter(), _cpu_s()
-            ep = run_episode(agent, env, scenarios[k % len(scenarios)], EVAL_SEED_BASE + seed + k)
-            agent.close()  # the harness is waited for, so its CPU time is counted
+            ep = run_episode(agent, env, scenarios[k % len(scenarios)], EVAL_SEED_BASE + seed + k)  # closes
+            # the harness (end_episode), so its CPU time is counted
             walls.append(time.perf_counter() - t0)
             py1, h1 = _cpu_s()
             cpus.append(py1 - py0 + h1 - h0)

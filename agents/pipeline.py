@@ -144,19 +144,17 @@ class Pipeline:
 
     # -- helpers ------------------------------------------------------------------------------
     def _eval(self, spec: str, label: str, robustness: bool = False, **agent_kw) -> dict:
-        from sonarfollow.agents.evaluate import run_suite, write_results
+        from sonarfollow.agents.evaluate import firmware_stats, run_suite, write_results
         from sonarfollow.envs.robustness import robust_config
 
         eps = run_suite(spec, self.env_cfg, self.seeds, self.cfg.workers, agent_kw, desc=f"evaluate {label}",
                         robustness=robustness)
         by = write_results(eps, self.dir / "eval" / label, label,
                            robust_config(self.env_cfg) if robustness else self.env_cfg)
-        extra = [e.extra for e in eps if e.extra]
         summary = {"overall": by["overall"], "by_scenario": by}
-        if extra:
-            from sonarfollow.agents.firmware_agent import summarise_stats
-
-            summary["firmware"] = summarise_stats(extra)
+        fw = firmware_stats(eps)
+        if fw:
+            summary["firmware"] = fw
         return summary
 
     @property

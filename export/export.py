@@ -99,8 +99,10 @@ def write_atomic(files: dict[Path, str | bytes]) -> None:
 
 
 def _swap(staged: list[tuple[str, Path]]) -> None:
-    """Rename every staged file over its target; if one rename fails, the ones done are undone
-    from hard-linked copies of the old files, so the set stays the old one."""
+    """Rename every staged file over its target; if one rename fails (or anything interrupts
+    the renames, a KeyboardInterrupt included), the ones done are undone from hard-linked copies
+    of the old files, so the set stays the old one. (A power loss in the middle is not covered:
+    the renames are not one atomic step.)"""
     backups: list[tuple[Path, Path | None]] = []
     done: list[tuple[Path, Path | None]] = []
     try:
@@ -113,14 +115,16 @@ def _swap(staged: list[tuple[str, Path]]) -> None:
             backups.append((path, old))
             os.replace(tmp, path)
             done.append((path, old))
-    except OSError as exc:
+    except BaseException as exc:
         failed = path
         for path, old in done:
             if old is not None and old.exists():
                 os.replace(old, path)
             elif old is None:
                 path.unlink(missing_ok=True)
-        raise ExportError(f"cannot replace {failed}: {exc.strerror}; the previous files are kept") from None
+        if isinstance(exc, OSError):
+            raise ExportError(f"cannot replace {failed}: {exc.strerror}; the previous files are kept") from None
+        raise
     finally:
         for _, old in backups:
             if old is not None:

@@ -24,7 +24,8 @@
  * clears .bss, and simavr keeps SRAM across a watchdog reset, as the chip does). When the run
  * ends, the longest run of bytes still holding PAINT is the gap no code ever wrote: between the
  * static data and the deepest the stack reached, interrupts included. Its size and where it
- * ends go on a second stderr line, "harness: sram never written ..." (sram_report). */
+ * ends go on stderr just before the last line, "harness: sram never written ..." (sram_report).
+ * (.noinit counts as static data because the firmware writes all of it at boot.) */
 #include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -65,9 +66,10 @@ static void paint_sram(void)
 }
 
 /* The longest run of PAINT bytes in SRAM: [gap_lo, gap_hi). The stack grows down from ramend,
- * so it reached at most ramend - gap_hi + 1 bytes deep. A run's end byte that the code wrote
- * with PAINT itself would lengthen the gap by that byte: a 1-in-256 overstatement of free
- * SRAM by a byte or so, not a hidden stack. */
+ * so it reached ramend - gap_hi + 1 bytes deep. If the deepest bytes the code wrote happen to
+ * equal PAINT, the stack reads that many bytes shallower (for a given build always the same
+ * bytes: the code is deterministic); painted with 0x00, 0x5A, 0xA3 and 0xFF instead, the
+ * builds measured the same depths but for one byte of the S-path's with 0x00. */
 static void sram_report(void)
 {
     unsigned lo = avr->ioend + 1u, best_lo = lo, best_len = 0, run = 0;

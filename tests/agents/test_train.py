@@ -7,10 +7,9 @@ import yaml
 import pytest
 
 from sonarfollow.agents import train as tr
-from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, load_actor
+from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, ModelError, load_actor
 from sonarfollow.agents.ppo import PolicyAgent
 from sonarfollow.envs.config import ConfigError
-from sonarfollow.export.export import ExportError
 from sonarfollow.jsonio import read_json
 from tests.test_jsonio import strict_loads
 
@@ -175,7 +174,10 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     monkeypatch.setattr(shipping, "GENERATED_DIR", tmp_path / "generated")
     (tmp_path / "shipped" / "report").mkdir(parents=True)  # the evaluations of the policy shipped before
     (tmp_path / "shipped" / "report" / "report.md").write_text("old\n")
-    shipping.ship(run)
+    model, moved = shipping.ship(run)
+    assert model == tmp_path / "shipped" / "policy.zip"
+    # the old report is moved aside, not left to describe the new policy
+    assert moved == tmp_path / "shipped" / "report.before-none" and (moved / "report.md").read_text() == "old\n"
     assert not (tmp_path / "shipped" / "report").exists()
     strict_loads((tmp_path / "shipped" / "record.json").read_text())  # what jq or JSON.parse take
     record = read_json(tmp_path / "shipped" / "record.json")
@@ -190,17 +192,23 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     # the header names the shipped path, as an export of the shipped copy does
     assert f"{tmp_path / 'shipped' / 'policy.zip'}" in (tmp_path / "generated" / "sf_policy_data.h").read_text()
 
-    # an export that fails (here: the budget check) replaces nothing
-    shipped = {p: p.read_bytes() for p in [*(tmp_path / "shipped").iterdir(), *(tmp_path / "generated").iterdir()]}
+    # an export that fails (here: the budget check, as for a model too big for the Uno) replaces
+    # nothing and moves no report: a run that differs in its record and its config
+    (tmp_path / "shipped" / "report").mkdir()
+    (tmp_path / "shipped" / "report" / "report.md").write_text("of the shipped policy\n")
+    files = lambda: {p: p.read_bytes() for p in [*(tmp_path / "shipped").rglob("*"), *(tmp_path / "generated").iterdir()]
+                     if p.is_file()}  # noqa: E731
+    shipped = files()
+    tr.write_json(run / "meta.json", {**read_json(run / "meta.json"), "seed": 7})
     (run / "config.yaml").write_text((run / "config.yaml").read_text() + "# changed\n")
 
     def too_big(q):
-        raise ExportError("the model does not fit")
+        raise ModelError("the model does not fit")
 
     monkeypatch.setattr("sonarfollow.export.export.check_budget", too_big)
-    with pytest.raises(ExportError, match="does not fit"):
+    with pytest.raises(ModelError, match="does not fit"):
         shipping.ship(run)
-    assert {p: p.read_bytes() for p in [*(tmp_path / "shipped").iterdir(), *(tmp_path / "generated").iterdir()]} == shipped
+    assert files() == shipped
 
 
 def test_resume_of_a_run_written_before_schema_versions(tmp_path, short_env):

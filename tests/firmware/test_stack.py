@@ -3,11 +3,12 @@ instruction and reports the gap no code ever wrote (``parse_summary``'s ``stack_
 
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.agents.evaluate import run_episode, write_results
 from sonarfollow.agents.firmware_agent import FirmwareAgent, parse_summary, summarise_stats
 from sonarfollow.contract import UNO
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.jsonio import read_json
 from tests.firmware.conftest import make_firmware, sram_of
 from tests.firmware.test_build import GOAL, _sizes
 
@@ -51,19 +52,24 @@ def test_a_deeper_stack_is_measured(harness, policy_export, policy_elf, tmp_path
     assert s["static_b"] == base["static_b"]
 
 
-def test_the_agent_reports_the_deepest_stack_per_episode(harness, policy_elf):
+def test_the_agent_reports_the_deepest_stack_per_episode(harness, policy_elf, tmp_path):
     env = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 1.2}}))
     agent = FirmwareAgent(env.cfg, elf=policy_elf)
     ep = run_episode(agent, env, "cruise", 0)
     assert agent.proc is None  # the episode's harness is closed for its summary
     assert ep.extra["stack_b"] == agent.run_summary["stack_b"] > 0
     assert {"infer_cycles", "step_cycles"} <= ep.extra.keys()
+    # an evaluation's metrics.json carries the suite's figures
+    write_results([ep], tmp_path / "eval", "firmware", env.cfg)
+    fw = read_json(tmp_path / "eval" / "metrics.json")["firmware"]
+    assert fw["stack_b"] == ep.extra["stack_b"] and fw["stack_episodes"] == 1
 
 
 def test_suite_statistics_take_the_deepest_stack_and_the_median_cycles():
     eps = [{"stack_b": 100, "infer_cycles": 7000}, {"stack_b": 130, "infer_cycles": 7100},
            {"stack_b": 90, "infer_cycles": 7050}, {"stack_b": 95}]
-    assert summarise_stats(eps) == {"infer_cycles": 7050, "stack_b": 130}
+    assert summarise_stats(eps) == {"infer_cycles": 7050, "stack_b": 130, "stack_episodes": 4}
+    assert summarise_stats([{"infer_cycles": 7000}, {"stack_b": 90}])["stack_episodes"] == 1  # one unmeasured
 
 
 def test_parse_summary_reads_the_sram_line():
