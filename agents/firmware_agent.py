@@ -153,10 +153,13 @@ def parse_summary(stderr: str) -> dict[str, int]:
     counts are since the last reset), and the SRAM the run never wrote (``sram_free``, of
     ``sram_b``), with what lies below it (``static_b``: .data, .bss, .noinit) and above it
     (``stack_b``: the deepest the stack reached since power-on, interrupts included). Empty
-    when there is none (a harness killed mid-run)."""
+    when there is none (a harness killed mid-run). ``stack_overflow`` (1) when the never-written
+    gap does not start where the ELF's static data ends: the stack reached it."""
     out = _last(_SUMMARY, stderr, ("state", "cycle", "resets", "steps", "sleep_steps", "sleep_cycles"))
     if out:
         out.update(_last(_SRAM, stderr, ("sram_free", "sram_b", "static_b", "stack_b")))
+        if "harness: STACK OVERFLOW" in stderr:
+            out["stack_overflow"] = 1
     return out
 
 
@@ -258,6 +261,11 @@ class FirmwareAgent:
         deepest the stack went (``stack_b``, from the closed harness's summary). The next
         :meth:`reset` starts a new harness."""
         self.close()
+        if self.run_summary.get("stack_overflow"):
+            raise FirmwareError(f"{self.elf}: stack overflow: the stack reached the static data (.data/.bss) on the "
+                                f"simulated chip (static {self.run_summary['static_b']} B, stack "
+                                f"{self.run_summary['stack_b']} B below the top of the {self.run_summary['sram_b']} B): "
+                                "its variables were overwritten; shrink what the firmware keeps on the stack")
         run = [t for t in self.telemetry if t.mode == 0]
         out = {"stack_b": self.run_summary["stack_b"]} if "stack_b" in self.run_summary else {}
         if run:

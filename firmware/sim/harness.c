@@ -70,6 +70,17 @@ static void paint_sram(void)
  * equal PAINT, the stack reads that many bytes shallower (for a given build always the same
  * bytes: the code is deterministic); painted with 0x00, 0x5A, 0xA3 and 0xFF instead, the
  * builds measured the same depths but for one byte of the S-path's with 0x00. */
+static unsigned static_end; /* data address of the ELF's _end (0: not in the ELF's symbols) */
+
+static void find_static_end(const elf_firmware_t *fw)
+{
+    for (uint32_t i = 0; i < fw->symbolcount; i++) {
+        if (fw->symbol[i] && strcmp(fw->symbol[i]->symbol, "_end") == 0) {
+            static_end = fw->symbol[i]->addr & 0xFFFFu; /* the ELF's data space is at 0x800000 */
+        }
+    }
+}
+
 static void sram_report(void)
 {
     unsigned lo = avr->ioend + 1u, best_lo = lo, best_len = 0, run = 0;
@@ -83,6 +94,14 @@ static void sram_report(void)
     unsigned sram = avr->ramend - avr->ioend;
     fprintf(stderr, "harness: sram never written %u B of %u at 0x%04x..0x%04x; static data below %u B, stack above %u B\n",
             best_len, sram, best_lo, best_lo + best_len, best_lo - lo, avr->ramend + 1u - (best_lo + best_len));
+    /* In a sound run the gap starts where the static data ends (the linker's _end). Anything
+     * else means the stack went down into the static data (the gap found is a hole in the
+     * stack's region) or code wrote past its data. */
+    if (static_end && best_lo != static_end) {
+        fprintf(stderr, "harness: STACK OVERFLOW: the static data ends at 0x%04x (_end) but the never-written gap "
+                        "starts at 0x%04x: the stack reached the static data, or code wrote past it\n",
+                static_end, best_lo);
+    }
 }
 
 static avr_cycle_count_t echo_fall(avr_t *a, avr_cycle_count_t when, void *param)
@@ -272,6 +291,7 @@ int main(int argc, char **argv)
     avr->sleep = no_realtime_sleep;
     avr_load_firmware(avr, &fw);
     paint_sram();
+    find_static_end(&fw);
 
     uint32_t flags = 0;
     avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);

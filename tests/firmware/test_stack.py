@@ -4,7 +4,7 @@ instruction and reports the gap no code ever wrote (``parse_summary``'s ``stack_
 import pytest
 
 from sonarfollow.agents.evaluate import run_episode, write_results
-from sonarfollow.agents.firmware_agent import FirmwareAgent, parse_summary, summarise_stats
+from sonarfollow.agents.firmware_agent import FirmwareAgent, FirmwareError, parse_summary, summarise_stats
 from sonarfollow.contract import UNO
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
@@ -52,6 +52,19 @@ def test_a_deeper_stack_is_measured(harness, policy_export, policy_elf, tmp_path
     assert s["static_b"] == base["static_b"]
 
 
+def test_a_stack_overflow_stops_the_evaluation(harness, policy_export, tmp_path):
+    """A build whose loop takes more stack than the SRAM has above its static data: the harness
+    sees the never-written gap start past the ELF's _end, and the firmware agent raises,
+    naming it, instead of reporting the corrupted run's figures."""
+    _, header = policy_export
+    elf = make_firmware(tmp_path / "overflow", f"POLICY={header}", "EXTRA_DEFS=-DSF_TEST_STACK_BYTES=1900")
+    env = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 0.6}}))
+    agent = FirmwareAgent(env.cfg, elf=elf)
+    with pytest.raises(FirmwareError, match="stack overflow: the stack reached the static data"):
+        run_episode(agent, env, "cruise", 0)
+    assert agent.run_summary["stack_overflow"] == 1
+
+
 def test_the_agent_reports_the_deepest_stack_per_episode(harness, policy_elf, tmp_path):
     env = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 1.2}}))
     agent = FirmwareAgent(env.cfg, elf=policy_elf)
@@ -77,3 +90,7 @@ def test_parse_summary_reads_the_sram_line():
             "harness: stopped (state 2) at cycle 20; resets 1; steps 6, asleep 3 for 9 cycles\n")
     s = parse_summary(text)
     assert (s["sram_free"], s["sram_b"], s["static_b"], s["stack_b"], s["cycle"]) == (1774, 2048, 169, 105, 20)
+    assert "stack_overflow" not in s
+    bad = text.replace("harness: stopped", "harness: STACK OVERFLOW: the static data ends at 0x01a9 (_end) but ...\n"
+                                            "harness: stopped")
+    assert parse_summary(bad)["stack_overflow"] == 1
