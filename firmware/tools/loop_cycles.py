@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             agent.close()
         tel = agent.telemetry
         loop = np.array([t.infer_cycles for t in tel])
-        following = np.array([t.infer_cycles for t in tel if t.mode == 0])  # as FirmwareAgent.episode_stats counts
+        following = np.array([t.infer_cycles for t in tel if t.mode == 0])  # as FirmwareAgent.end_episode counts
         state, xs, prev = InputState(q.inputs), [], (0, 0)
         for t in tel:  # the inputs the firmware computed, rebuilt as it does
             state.push(t.ticks)
