@@ -187,7 +187,7 @@ def main(agent: str, seeds: int, workers: int | None, out: str | None, env_confi
     if out:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         meta = {"agent": agent, "seeds_per_scenario": seeds, "seed_base": SENSITIVITY_SEED_BASE,
-                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG.relative_to(CONFIG_DIR.parent)), "leave_out": leave_out,
-                "groups": groups}
+                "env_config": env_config, "randomized": str(RANDOMIZED_ENV_CONFIG.relative_to(CONFIG_DIR.parent)),
+                "leave_out": leave_out, "groups": groups}
         write_json(out, {"checked": meta, "rows": results})
     return 0

@@ -18,17 +18,22 @@ def make_firmware(build_dir: Path, *args: str) -> Path:
     return build_dir / "sonarfollow.elf"
 
 
-def sram_of(harness, elf: Path, seconds: float = 2.0) -> dict:
-    """Run ``elf`` in the harness for ``seconds`` of constant echoes; its summary
-    (``parse_summary``), which must carry the SRAM line: ``static_b``, ``stack_b``, ..."""
+def run_harness(harness, elf: Path, seconds: float, echo: str = "E 1500 1600") -> tuple[str, dict]:
+    """Run ``elf`` in the harness for ``seconds``, answering every period with ``echo``: its
+    stdout and its summary (``parse_summary``)."""
     from sonarfollow.agents.firmware_agent import parse_summary
 
     periods = int(seconds / 0.06) + 2
-    res = subprocess.run([str(harness), str(elf), str(seconds)], input="E 1500 1600\n" * periods, capture_output=True,
+    res = subprocess.run([str(harness), str(elf), str(seconds)], input=f"{echo}\n" * periods, capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 0, res.stderr
-    s = parse_summary(res.stderr)
-    assert {"sram_free", "sram_b", "static_b", "stack_b"} <= s.keys(), res.stderr
+    return res.stdout, parse_summary(res.stderr)
+
+
+def sram_of(harness, elf: Path, seconds: float = 2.0) -> dict:
+    """:func:`run_harness`'s summary, which must carry the SRAM line: ``static_b``, ``stack_b``, ..."""
+    _, s = run_harness(harness, elf, seconds)
+    assert {"sram_free", "sram_b", "static_b", "stack_b"} <= s.keys(), s
     return s
 
 

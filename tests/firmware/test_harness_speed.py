@@ -2,31 +2,21 @@
 (simavr re-arms its per-cycle INT0/INT1 level poll at every reset) — and the firmware agent
 works from a process pool, one harness per worker."""
 
-import subprocess
-
 import pytest
 
 from sonarfollow.agents.evaluate import run_episode, run_suite
 from sonarfollow.agents.firmware_agent import DEFAULT_ELF, FirmwareAgent, ensure_firmware, parse_summary
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
-from tests.firmware.conftest import make_firmware
+from tests.firmware.conftest import make_firmware, run_harness
 
 # With simavr's level poll active a sleeping step advances 2 cycles; fast-forwarding, a step
 # runs to the next Timer0/Timer2 event (about 60 cycles on average with these timers).
 MIN_CYCLES_PER_SLEEP_STEP = 20
 
 
-def _run_harness(harness, elf, seconds: float, echo: str = "E 1500 1600") -> tuple[str, dict]:
-    periods = int(seconds / 0.06) + 2
-    res = subprocess.run([str(harness), str(elf), str(seconds)], input=f"{echo}\n" * periods, capture_output=True,
-                         text=True, timeout=60)
-    assert res.returncode == 0, res.stderr
-    return res.stdout, parse_summary(res.stderr)
-
-
 def test_a_sleeping_cpu_fast_forwards(harness, policy_elf):
-    out, s = _run_harness(harness, policy_elf, 2.0)
+    out, s = run_harness(harness, policy_elf, 2.0)
     assert s["resets"] == 1 and s["cycle"] >= 2 * 16_000_000
     assert s["sleep_steps"] > 0 and s["sleep_cycles"] > 0.8 * s["cycle"], "the CPU should sleep most of the time"
     assert s["sleep_cycles"] / s["sleep_steps"] > MIN_CYCLES_PER_SLEEP_STEP, s
@@ -35,7 +25,7 @@ def test_a_sleeping_cpu_fast_forwards(harness, policy_elf):
 
 def test_fast_forward_survives_a_watchdog_reset(harness, tmp_path):
     elf = make_firmware(tmp_path / "hang", "EXTRA_DEFS=-DSF_TEST_HANG_AT_PERIOD=20")
-    out, s = _run_harness(harness, elf, 2.5)
+    out, s = run_harness(harness, elf, 2.5)
     assert "reset=watchdog" in out and s["resets"] >= 2
     # the counts are since the last reset, i.e. of a boot after the watchdog's reset
     assert s["sleep_steps"] > 0 and s["sleep_cycles"] / s["sleep_steps"] > MIN_CYCLES_PER_SLEEP_STEP, s
