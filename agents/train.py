@@ -568,14 +568,12 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
 
         wrapper = PrivilegedObservation
     env_fn = EnvInChild(SonarFollowEnv) if vec_cls is SubprocVecEnv else SonarFollowEnv  # workers die with us
-    env_seed = cfg.seed * 1000 + state.get("resumes", 0) * 100
     if cfg.vec_env == "batched":
         from sonarfollow.agents.vec_env import make_batched
 
         venv = make_batched(cfg.n_envs, config=env_cfg, privileged=cfg.policy.asymmetric)
-        venv.seed(env_seed)
     else:
-        venv = make_vec_env(env_fn, n_envs=cfg.n_envs, seed=env_seed, env_kwargs={"config": env_cfg},
+        venv = make_vec_env(env_fn, n_envs=cfg.n_envs, env_kwargs={"config": env_cfg},
                             vec_env_cls=vec_cls, vec_env_kwargs=vec_kw, wrapper_class=wrapper)
     cb = None
     try:
@@ -606,6 +604,10 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                               "dagger_iterations": bc.dagger_iterations}
                 print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
                       f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
+        # The envs' episode seeds: the run's own block, another one per resume (a resumed run does
+        # not replay its opening episodes). After the model is built or loaded, since SB3 then
+        # seeds the envs with the algorithm's seed (BaseAlgorithm.set_random_seed).
+        venv.seed(cfg.seed * 1000 + state.get("resumes", 0) * 100)
         if ramps(cfg, env_cfg):  # before learn() resets the envs: their first episodes are drawn with it
             venv.env_method("set_nominal_prob", nominal_share(cfg, env_cfg, model.num_timesteps))
         remaining = cfg.total_timesteps - model.num_timesteps

@@ -126,7 +126,13 @@ def test_a_killed_run_resumes_with_its_candidates_files(tmp_path, short_env, mon
 
 
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
-    real_json = tr.write_json
+    """... on episode seeds of its own: SB3 reseeds the envs with the algorithm's seed when it
+    builds or loads a model, which would replay the run's opening episodes after each resume."""
+    from sonarfollow.agents.vec_env import BatchedVecEnv
+
+    real_json, real_reset = tr.write_json, BatchedVecEnv.reset
+    first_seeds = []  # of every reset of all the envs (learn() starts with one)
+    monkeypatch.setattr(BatchedVecEnv, "reset", lambda self: first_seeds.append(list(self._seeds)) or real_reset(self))
 
     def write_then_die(path, data):
         real_json(path, data)
@@ -135,8 +141,8 @@ def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
 
     monkeypatch.setattr(tr, "write_json", write_then_die)
     with pytest.raises(KeyboardInterrupt):
-        tr.train(overrides={**TINY, "env_config": short_env, "total_timesteps": 2048}, runs_dir=tmp_path / "runs",
-                 final_eval=False)
+        tr.train(overrides={**TINY, "env_config": short_env, "total_timesteps": 2048, "seed": 3},
+                 runs_dir=tmp_path / "runs", final_eval=False)
     monkeypatch.setattr(tr, "write_json", real_json)
     (run,) = list((tmp_path / "runs").iterdir())
     state = json.loads((run / "checkpoints" / "state.json").read_text())
@@ -145,6 +151,7 @@ def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
     tr.train(resume=run, final_eval=False)
     meta = json.loads((run / "meta.json").read_text())
     assert meta["steps"] >= 2048 and (run / "final_model.zip").exists()
+    assert first_seeds == [[3000, 3001], [3100, 3101]]  # seed 3's block, then its first resume's
 
 
 @pytest.mark.parametrize("overrides, match", [
