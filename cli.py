@@ -34,10 +34,7 @@ def _train(args) -> int:
 
         if args.resume:
             raise ValueError("--seeds trains fresh runs; resume them one by one with --resume RUN")
-        try:
-            seeds = [int(x) for x in args.seeds.split(",")]
-        except ValueError:
-            raise ValueError(f"--seeds takes comma-separated integers (e.g. 0,1,2), got {args.seeds!r}") from None
+        seeds = _seed_list(args.seeds)
         train_seeds(args.config, seeds, args.runs_dir, overrides=overrides)
         return 0
     train(args.config, args.resume, args.runs_dir, overrides=overrides)
@@ -67,6 +64,21 @@ def _compare(args) -> int:
     from sonarfollow.agents.compare import main
 
     return main(args.groups, args.seeds, args.workers, args.out, args.env_config)
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--seeds takes comma-separated integers (e.g. 0,1,2), got {text!r}") from None
+
+
+def _teacher(args) -> int:
+    from sonarfollow.agents.teacher import run
+
+    run(args.init, _seed_list(args.seeds), args.steps, args.dagger_rounds, args.episodes, args.out,
+        args.eval_seeds, args.config, args.workers)
+    return 0
 
 
 def _sensitivity(args) -> int:
@@ -232,6 +244,19 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (its configured "
                                                       "world is the reference row)")
     v.set_defaults(func=_sensitivity)
+
+    h = sub.add_parser("teacher", help="privileged teacher (reads the simulator's truth), control and DAgger student "
+                                       "from one policy: what the sonars cost (validation seeds)")
+    h.add_argument("--init", default=None, help="the initial policy, asymmetric (default: the shipped one)")
+    h.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (default 0,1,2)")
+    h.add_argument("--steps", type=_count, default=1_500_000, help="PPO steps per fine-tune (default 1.5 M)")
+    h.add_argument("--dagger-rounds", type=int, default=8, help="DAgger rounds after the teacher's own (default 8)")
+    h.add_argument("--episodes", type=_count, default=90, help="episodes per DAgger round (default 90)")
+    h.add_argument("--eval-seeds", type=_count, default=20, help="validation seeds per scenario (default 20)")
+    h.add_argument("--config", default=None, help="training YAML: its world, PPO and BC settings (default ppo.yaml)")
+    h.add_argument("--out", default="runs/teacher", help="output folder (default runs/teacher)")
+    h.add_argument("--workers", type=int, default=None, help="evaluation processes (default: one per core)")
+    h.set_defaults(func=_teacher)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
     s.add_argument("run", help="training run folder")

@@ -23,7 +23,8 @@ class Agent(Protocol):
 def make_agent(spec: str, env_cfg, **kw) -> Agent:
     """Build an agent from its command-line spec: ``s-path[:CONFIG]``, ``oracle``, ``firmware[:ELF]``, ``int8[:MODEL]``
     (``int8-qat``/``int8-ptq``: quantisation-aware fine-tuning on/off),
-    ``ppo``/``default`` (the shipped policy) or a trained model (a run folder or a ``.zip``)."""
+    ``ppo``/``default`` (the shipped policy) or a trained model (a run folder or a ``.zip``; a
+    privileged teacher of ``sonarfollow teacher`` reads the simulator's truth as well)."""
     if spec == "s-path" or spec.startswith("s-path:"):
         from sonarfollow.agents.s_path import SPathAgent
 
@@ -54,4 +55,4 @@ def make_agent(spec: str, env_cfg, **kw) -> Agent:
         return Int8Agent.from_model(model or None, env_cfg, qat=modes[kind], **kw)
     from sonarfollow.agents.ppo import PolicyAgent
 
-    return PolicyAgent.load(spec, **kw)
+    return PolicyAgent.load(spec, env_cfg=env_cfg, **kw)

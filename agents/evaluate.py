@@ -232,7 +232,7 @@ def check_fits(agent, env: SonarFollowEnv) -> None:
     """A model agent whose actor does not take the env's observation is refused by name."""
     actor = getattr(agent, "actor", None)
     n_obs = env.observation_space.shape[0]
-    if actor is not None and actor.sizes[0] != n_obs:
+    if actor is not None and actor.sizes[0] - getattr(agent, "extra_inputs", 0) != n_obs:
         from sonarfollow.export.actor import ModelError
 
         raise ModelError(f"{actor.source or 'the model'} takes {actor.sizes[0]} observation values; this env "
