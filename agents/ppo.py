@@ -35,7 +35,7 @@ class PolicyAgent:
             from sonarfollow.contract import ObservationSpec
 
             if actor.sizes[0] == ObservationSpec.from_env(env_cfg).n + len(PRIVILEGED):
-                return PrivilegedPolicyAgent(actor, env_cfg.episode.duration_s, name=f"teacher:{path}")
+                return PrivilegedPolicyAgent(actor, env_cfg.episode.duration_s, name="teacher" + name[3:])
         return cls(actor, name=name)
 
     def reset(self) -> None:
@@ -47,7 +47,8 @@ class PolicyAgent:
 
 class PrivilegedPolicyAgent(PolicyAgent):
     """A privileged teacher's actor: the observation followed by the simulator's truth from
-    ``info`` (what the asymmetric critic sees). A bound for the report, not a robot's controller."""
+    ``info`` (what the asymmetric critic sees; its ``time_left`` scaled by ``duration_s``, the
+    episode length it trained with). A bound for the report, not a robot's controller."""
 
     def __init__(self, actor: ActorMLP, duration_s: float, name: str = "teacher"):
         from sonarfollow.agents.asymmetric import PRIVILEGED
@@ -56,6 +57,9 @@ class PrivilegedPolicyAgent(PolicyAgent):
         self.extra_inputs = len(PRIVILEGED)
         self._duration = duration_s
         self._info: dict | None = None
+
+    def reset(self) -> None:
+        self._info = None
 
     def observe(self, info: dict) -> None:
         self._info = info

@@ -26,46 +26,55 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
-from sonarfollow.agents.asymmetric import PRIVILEGED, AsymmetricActorCriticPolicy, privileged
-from sonarfollow.agents.train import behaviour_clone, load_configs, ppo_kwargs
+from sonarfollow.agents.asymmetric import PRIVILEGED, AsymmetricActorCriticPolicy
+from sonarfollow.agents.train import _atomic_save, behaviour_clone, collect_labelled, load_configs, ppo_kwargs
 from sonarfollow.config import deep_merge
 from sonarfollow.envs.config import ConfigError
 from sonarfollow.export.actor import ModelError, actor_from_sb3_policy, load_model, resolve_model
 from sonarfollow.jsonio import write_json
 
-DAGGER_SEED_BASE = 600_000
-"""Episode seeds of the DAgger rollouts (training seeds: below every validation and suite block)."""
+FINE_TUNE_SEED_BASE = 4_000_000
+"""The fine-tunes' env seeds: env ``i`` of seed ``s`` starts from ``+ 1000·s + i`` (training seeds,
+apart from every validation and suite block: tests/agents/test_seed_blocks.py)."""
+DAGGER_SEED_BASE = 5_000_000
+"""The DAgger rollouts' episode seeds: ``+ 10,000·s + 100·round + k``."""
+MAX_ROUNDS, MAX_EPISODES = 20, 100  # so that no two rounds or seeds share a DAgger episode
 
 
-def _load_init(init: str | Path | None):
+def _load_init(init: str | Path | None, n_obs: int | None = None):
+    """The initial policy: an asymmetric actor-critic whose actor reads ``n_obs`` values."""
     path = resolve_model(init)
     model = load_model(path)
     pol = model.policy
     if not isinstance(pol, AsymmetricActorCriticPolicy):
         raise ModelError(f"{path}: the teacher starts from an asymmetric actor-critic policy (policy.asymmetric: "
                          f"true), whose critic already reads the privileged inputs; this one is {type(pol).__name__}")
+    if n_obs is not None and (pol.n_actor_inputs != n_obs or pol.features_dim != n_obs + len(PRIVILEGED)):
+        raise ModelError(f"{path}: its actor reads {pol.n_actor_inputs} values and its critic {pol.features_dim}; "
+                         f"this env config's observation has {n_obs} (and {len(PRIVILEGED)} privileged values)")
     return path, model
 
 
 def widen(init_policy, policy) -> None:
-    """Copy ``init_policy``'s weights into ``policy``, whose actor may read more inputs: the extra
-    columns of its first layer are zero, so it acts exactly as ``init_policy`` on any input."""
+    """Copy ``init_policy``'s weights into ``policy``, whose actor also reads the privileged
+    inputs: the first layer's columns for those are zero, so it acts exactly as ``init_policy``."""
     import torch
 
+    key = "mlp_extractor.policy_net.0.weight"
     src, dst = init_policy.state_dict(), policy.state_dict()
-    if src.keys() != dst.keys():
+    if src.keys() != dst.keys() or any(src[k].shape != dst[k].shape for k in src if k != key):
         raise ModelError("the initial policy's layers differ from the teacher's (actor and critic sizes must match)")
-    for k, v in src.items():
-        if dst[k].shape == v.shape:
-            continue
-        if v.dim() != 2 or dst[k].shape[0] != v.shape[0] or dst[k].shape[1] < v.shape[1]:
-            raise ModelError(f"{k}: {tuple(v.shape)} cannot be widened to {tuple(dst[k].shape)}")
-        wide = torch.zeros_like(dst[k])
-        wide[:, : v.shape[1]] = v
-        src[k] = wide
-    policy.load_state_dict(src)
+    n_in, n_wide = src[key].shape[1], dst[key].shape[1]
+    if n_wide != n_in + len(PRIVILEGED) or n_in != init_policy.n_actor_inputs:
+        raise ModelError(f"{key}: {tuple(src[key].shape)} cannot be widened to {tuple(dst[key].shape)} "
+                         f"(the robot's inputs followed by the {len(PRIVILEGED)} privileged ones)")
+    wide = torch.zeros_like(dst[key])
+    wide[:, :n_in] = src[key]
+    policy.load_state_dict({**src, key: wide})
+
+
+def _configs(config, overrides, seed):
+    return load_configs(config, deep_merge(overrides or {}, {"seed": seed}))
 
 
 def fine_tune(init: str | Path | None, seed: int, steps: int, out: str | Path, privileged_actor: bool,
@@ -79,25 +88,30 @@ def fine_tune(init: str | Path | None, seed: int, steps: int, out: str | Path, p
     from sonarfollow.agents.vec_env import make_batched
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
-    _, base = _load_init(init)
-    cfg, env_cfg = load_configs(config, deep_merge(overrides or {}, {"seed": seed}))
+    cfg, env_cfg = _configs(config, overrides, seed)
+    n_obs = SonarFollowEnv(env_cfg).observation_space.shape[0]
+    _, base = _load_init(init, n_obs)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
     venv = make_batched(cfg.n_envs, config=env_cfg, privileged=True)
     venv.env_method("set_nominal_prob", env_cfg.randomization.nominal_prob)
-    n_obs = SonarFollowEnv(env_cfg).observation_space.shape[0]
-    kw = {"net_arch": {"pi": list(cfg.policy.actor), "vf": list(cfg.policy.critic)}, "activation_fn": torch.nn.ReLU,
-          "log_std_init": cfg.policy.log_std_init,
+    bp = base.policy
+    kw = {"net_arch": bp.net_arch, "activation_fn": bp.activation_fn, "log_std_init": cfg.policy.log_std_init,
           "n_actor_inputs": n_obs + len(PRIVILEGED) if privileged_actor else n_obs}
     try:
         model = PPO(AsymmetricActorCriticPolicy, venv, seed=seed, device="cpu", verbose=0, policy_kwargs=kw,
                     **ppo_kwargs(cfg.ppo))
-        widen(base.policy, model.policy)
-        venv.seed(seed * 1000 + 500)  # after PPO(), which seeds the envs with its own seed (train.py)
+        if privileged_actor:
+            widen(bp, model.policy)
+        else:
+            model.policy.load_state_dict(bp.state_dict())
+        venv.seed(FINE_TUNE_SEED_BASE + 1000 * seed)  # after PPO(), which seeds the envs with its own seed
         model.learn(steps)
     finally:
         venv.close()
-    _save(model, Path(out))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_save(model, out)
     return model
 
 
@@ -106,60 +120,60 @@ def distill(teacher: str | Path, init: str | Path | None, seed: int, rounds: int
     """DAgger: the teacher drives round 0, the student every later one; the teacher labels every
     state; after each round the student's actor (from ``init``) is fitted to all labels so far
     (``behaviour_cloning``'s epochs and rate). Saves ``out``; returns each round's fit loss."""
+    import numpy as np
     import torch
 
+    from sonarfollow.agents.ppo import PrivilegedPolicyAgent
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
-    cfg, env_cfg = load_configs(config, deep_merge(overrides or {}, {"seed": seed}))
-    torch.manual_seed(seed)
-    torch.set_num_threads(1)
+    _check_budget(rounds, episodes)
+    cfg, env_cfg = _configs(config, overrides, seed)
+    n_obs = SonarFollowEnv(env_cfg).observation_space.shape[0]
     tm = load_model(resolve_model(teacher))
     n_t = getattr(tm.policy, "n_actor_inputs", None)
-    env = SonarFollowEnv(env_cfg)
-    n_obs = env.observation_space.shape[0]
     if n_t != n_obs + len(PRIVILEGED):
         raise ModelError(f"{teacher} is not a privileged teacher of this env config (its actor takes {n_t} inputs; "
                          f"a teacher takes the {n_obs} observation values and {len(PRIVILEGED)} privileged ones)")
-    label_of = actor_from_sb3_policy(tm.policy)
-    _, model = _load_init(init)
-    duration, names = env_cfg.episode.duration_s, env_cfg.episode.scenarios
+    labeller = PrivilegedPolicyAgent(actor_from_sb3_policy(tm.policy), env_cfg.episode.duration_s)
+    _, model = _load_init(init, n_obs)
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
     xs, ys, losses = [], [], []
     for r in range(rounds + 1):
-        student = actor_from_sb3_policy(model.policy)
-        for k in range(episodes):
-            obs, info = env.reset(seed=DAGGER_SEED_BASE + 1000 * seed + 100 * r + k,
-                                  options={"scenario": names[k % len(names)]})
-            done = False
-            while not done:
-                label = label_of.act(np.concatenate([obs, privileged(info, duration)]).astype(np.float32))
-                xs.append(obs)
-                ys.append(label)
-                obs, _, term, trunc, info = env.step(label if r == 0 else student.act(obs))
-                done = term or trunc
-        losses.append(behaviour_clone(model, np.asarray(xs, np.float32), np.asarray(ys, np.float32),
-                                      cfg.behaviour_cloning, seed + r))
-    _save(model, Path(out))
+        student = None if r == 0 else actor_from_sb3_policy(model.policy)
+        x, y = collect_labelled(env_cfg, episodes, 10 * seed, student, r, labeller, DAGGER_SEED_BASE)
+        xs.append(x)
+        ys.append(y)
+        losses.append(behaviour_clone(model, np.concatenate(xs), np.concatenate(ys), cfg.behaviour_cloning, seed + r))
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_save(model, out)
     return losses
 
 
-def _save(model, out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".partial.zip")  # a killed save leaves no model under the final name
-    model.save(tmp)
-    tmp.replace(out)
+def _check_budget(rounds: int, episodes: int) -> None:
+    if not (0 <= rounds <= MAX_ROUNDS and 1 <= episodes <= MAX_EPISODES):
+        raise ConfigError(f"teacher: DAgger rounds must be in 0..{MAX_ROUNDS} and episodes per round in "
+                          f"1..{MAX_EPISODES}, got {rounds} and {episodes}")
 
 
 def run(init: str | Path | None, seeds: list[int], steps: int, rounds: int, episodes: int, out_dir: str | Path,
         eval_seeds: int = 20, config: str | Path | None = None, workers: int | None = None) -> dict:
     """Teacher, control and student for every seed, then all of them (and ``init``) on the
-    validation seeds; writes ``out_dir/compare.md`` and ``compare.json``."""
+    validation seeds; writes ``out_dir/seed<S>/{teacher,control,student}.zip, meta.json`` and
+    ``out_dir/compare.md``, ``compare.json``. Every input is checked before any work."""
     from sonarfollow.agents.compare import compare, table
+    from sonarfollow.agents.evaluate import check_seeds
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"teacher: seeds must be distinct, got {seeds!r}")
-    if steps < 1 or rounds < 0 or episodes < 1:
-        raise ConfigError(f"teacher: steps >= 1, rounds >= 0 and episodes >= 1, got {steps}, {rounds}, {episodes}")
-    init_path, _ = _load_init(init)  # refused before any work
+    if steps < 1:
+        raise ConfigError(f"teacher: steps must be at least 1, got {steps}")
+    _check_budget(rounds, episodes)
+    check_seeds("teacher", eval_seeds)
+    envs = [_configs(config, None, s)[1] for s in seeds]  # every seed's config valid
+    init_path, _ = _load_init(init, SonarFollowEnv(envs[0]).observation_space.shape[0])
     out_dir = Path(out_dir)
     groups: dict[str, list[Path]] = {"initial": [init_path], "teacher": [], "control": [], "student": []}
     for seed in seeds:
@@ -183,7 +197,7 @@ def run(init: str | Path | None, seeds: list[int], steps: int, rounds: int, epis
     text = (f"# Privileged teacher, control and student from {init_path}\n\n{steps} PPO steps per fine-tune, "
             f"{rounds} DAgger rounds of {episodes} episodes, seeds {seeds}; validation seeds ({eval_seeds} per "
             f"scenario and world), mean (min–max) over the seeds.\n\n{table(results)}\n")
-    (out_dir / "compare.md").write_text(text)
     write_json(out_dir / "compare.json", results)
+    (out_dir / "compare.md").write_text(text)
     print(text)
     return results

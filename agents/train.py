@@ -279,25 +279,36 @@ def rms_or_worst(summary: dict) -> float:
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------
-def collect_s_path(env_cfg: EnvConfig, episodes: int, seed: int, student=None, round_: int = 0):
-    """S-path-labelled observations. Without ``student`` the S-path controller drives; with
-    it the student drives while the S-path controller, fed the same observations, labels."""
+BC_SEED_BASE = 500_000
+"""Episode seeds of the behaviour-cloning rollouts: ``+ 1000·seed + 100·round + k``."""
+
+
+def collect_labelled(env_cfg: EnvConfig, episodes: int, seed: int, student=None, round_: int = 0, labeller=None,
+                     seed_base: int = BC_SEED_BASE):
+    """Labelled observations: without ``student`` the labeller drives; with it the student drives
+    while the labeller, fed the same observations (and, if it has ``observe``, the env's info),
+    labels. The labeller is an agent (default: the S-path controller); episode ``k`` of round
+    ``round_`` has seed ``seed_base + 1000·seed + 100·round_ + k``, the scenarios in turn."""
     from sonarfollow.agents.s_path import SPathAgent
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     env = SonarFollowEnv(env_cfg)
-    teacher = SPathAgent.from_config(env_cfg)
+    teacher = SPathAgent.from_config(env_cfg) if labeller is None else labeller
+    observe = getattr(teacher, "observe", None)
     names = env_cfg.episode.scenarios
     obs_l, act_l = [], []
     for k in range(episodes):
-        obs, _ = env.reset(seed=500_000 + 1000 * seed + 100 * round_ + k, options={"scenario": names[k % len(names)]})
+        obs, info = env.reset(seed=seed_base + 1000 * seed + 100 * round_ + k,
+                              options={"scenario": names[k % len(names)]})
         teacher.reset()
         done = False
         while not done:
+            if observe is not None:
+                observe(info)
             label = teacher.act(obs)
             obs_l.append(obs)
             act_l.append(label)
-            obs, _, term, trunc, _ = env.step(label if student is None else student.act(obs))
+            obs, _, term, trunc, info = env.step(label if student is None else student.act(obs))
             done = term or trunc
     return np.asarray(obs_l, np.float32), np.asarray(act_l, np.float32)
 
@@ -593,11 +604,11 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                         policy_kwargs=policy_kwargs, **ppo_kwargs(p))
             if cfg.behaviour_cloning.enabled:
                 bc = cfg.behaviour_cloning
-                obs, act = collect_s_path(env_cfg, bc.episodes, cfg.seed)
+                obs, act = collect_labelled(env_cfg, bc.episodes, cfg.seed)
                 loss = behaviour_clone(model, obs, act, bc, cfg.seed)
                 for r in range(1, bc.dagger_iterations + 1):
                     student = actor_from_sb3_policy(model.policy)
-                    o2, a2 = collect_s_path(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
+                    o2, a2 = collect_labelled(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
                     obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
                     loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
                 meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None,

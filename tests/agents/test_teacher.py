@@ -49,8 +49,39 @@ def test_a_widened_teacher_acts_exactly_as_its_initial_policy(rng):
 
     other = PPO(AsymmetricActorCriticPolicy, venv, seed=0, device="cpu",
                 policy_kwargs={**kw, "net_arch": {"pi": [8, 8], "vf": [64, 64]}})
-    with pytest.raises(ModelError, match="cannot be widened"):
+    with pytest.raises(ModelError, match="layers differ"):
         T.widen(base.policy, other.policy)
+    narrow_too = PPO(AsymmetricActorCriticPolicy, venv, seed=0, device="cpu", policy_kwargs={**kw, "n_actor_inputs": N_OBS})
+    with pytest.raises(ModelError, match="cannot be widened"):
+        T.widen(base.policy, narrow_too.policy)
+    venv.close()
+
+
+def test_the_teacher_reads_in_the_suite_what_it_read_in_training(teacher_zip):
+    """The input the evaluation agent builds from (obs, info) equals the training envs'
+    privileged observation, value for value, along one episode."""
+    from sonarfollow.agents.vec_env import BatchedVecEnv
+
+    env_cfg = load_env_config()
+    agent = make_agent(str(teacher_zip), env_cfg)
+    seen = []
+    agent.actor = type("Recorder", (), {"act": lambda self, x: seen.append(x) or np.array([0.3, 0.5], np.float32)})()
+    venv = BatchedVecEnv(1, config=env_cfg, privileged=True)
+    venv.seed(77)
+    trained = [venv.reset()[0]]
+    env = SonarFollowEnv(env_cfg)
+    obs, info = env.reset(seed=77)
+    agent.reset()
+    for _ in range(40):
+        agent.observe(info)
+        action = agent.act(obs)
+        obs, _, _, _, info = env.step(action)
+        o, _, done, _ = venv.step(action[None])
+        assert not done[0]
+        trained.append(o[0])
+    agent.observe(info)
+    agent.act(obs)
+    assert len(seen) == len(trained) and all(np.array_equal(a, b) for a, b in zip(seen, trained))
     venv.close()
 
 
@@ -76,7 +107,10 @@ def test_the_control_keeps_the_robots_inputs(tmp_path):
     out = tmp_path / "control.zip"
     T.fine_tune(None, 0, 512, out, privileged_actor=False, overrides=TINY)
     assert load_actor(out).sizes[0] == N_OBS
-    assert not list(tmp_path.glob("*.partial.zip"))
+    with pytest.raises(ModelError, match="its actor reads 12 values"):
+        T.fine_tune(None, 0, 512, tmp_path / "other.zip", privileged_actor=False,
+                    overrides={**TINY, "env_overrides": {**TINY["env_overrides"], "observation": {"history": 2}}})
+    assert not (tmp_path / "other.zip").exists()
 
 
 def test_the_student_is_seeded_and_takes_the_robots_inputs(teacher_zip, tmp_path):
@@ -96,6 +130,12 @@ def test_bad_input_is_refused_by_name(tmp_path):
         T.distill(DEFAULT_MODEL, None, 0, 0, 1, tmp_path / "s.zip", overrides=TINY)
     with pytest.raises(ConfigError, match="distinct"):
         T.run(None, [0, 0], 512, 0, 1, tmp_path / "out")
+    with pytest.raises(ConfigError, match="DAgger rounds must be in 0..20"):
+        T.run(None, [0], 512, 21, 1, tmp_path / "out")
+    with pytest.raises(ConfigError, match="seeds must be an integer in 1..100"):
+        T.run(None, [0], 512, 0, 1, tmp_path / "out", eval_seeds=101)
+    with pytest.raises(ConfigError, match="seed"):  # the last seed's config is refused before the first trains
+        T.run(None, [0, 400], 512, 0, 1, tmp_path / "out")
     from stable_baselines3 import PPO
 
     plain = tmp_path / "plain.zip"
