@@ -85,10 +85,10 @@ class PPOParams(StrictModel):
 
 class BCConfig(StrictModel):
     enabled: bool
-    episodes: int = Field(ge=1)
+    episodes: int = Field(ge=1, le=100)  # the bounds keep every round's and seed's rollouts apart (BC_SEED_BASE)
     epochs: int = Field(ge=1)
     learning_rate: float = Field(gt=0)
-    dagger_iterations: int = Field(ge=0)
+    dagger_iterations: int = Field(ge=0, le=9)
     """Rounds of DAgger: the student drives, the S-path controller (fed the same observations)
     labels, the data grows and the student is refit — against compounding errors."""
     critic_warmup_steps: int = Field(ge=0)

@@ -4,7 +4,7 @@ fine-tuning rollouts, the choices between models and the suites never share an e
 from sonarfollow.agents import evaluate as ev
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
-from sonarfollow.agents import teacher
+from sonarfollow.agents import teacher, train
 from sonarfollow.export import qat
 
 
@@ -27,7 +27,11 @@ def test_the_seed_blocks_are_disjoint():
         "int8-check": _block(ev.FLOOR_SEED_BASE, 1000, 100, n),
         "sensitivity": _block(ev.SENSITIVITY_SEED_BASE, 1000, 100, n),
         "robustness suite": _block(ROBUSTNESS_SEED_BASE, 1000, 1000, n),
-        # training-side: the teacher's fine-tunes (up to 64 envs a seed) and DAgger rounds, seeds 0..399
+        # training-side: behaviour cloning's rollouts (BCConfig's bounds), seeds 0..399
+        "behaviour cloning": {train.BC_SEED_BASE + 1000 * s + 100 * r + k for s in range(400)
+                              for r in range(train.BCConfig.model_fields["dagger_iterations"].metadata[1].le + 1)
+                              for k in range(train.BCConfig.model_fields["episodes"].metadata[1].le)},
+        # the teacher's fine-tunes (up to 64 envs a seed) and DAgger rounds, seeds 0..399
         "teacher fine-tunes": {teacher.FINE_TUNE_SEED_BASE + 1000 * s + i for s in range(400) for i in range(64)},
         "teacher DAgger": {teacher.DAGGER_SEED_BASE + 10_000 * s + 100 * r + k for s in range(400)
                            for r in range(teacher.MAX_ROUNDS + 1) for k in range(teacher.MAX_EPISODES)},
