@@ -332,8 +332,8 @@ def bench_firmware(episodes: int = 3, suite_workers: tuple[int, ...] = (), seed:
     try:
         for k in range(episodes):
             t0, (py0, h0) = time.perf_counter(), _cpu_s()
-            ep = run_episode(agent, env, scenarios[k % len(scenarios)], EVAL_SEED_BASE + seed + k)  # closes
-            # the harness (end_episode), so its CPU time is counted
+            # run_episode ends with end_episode, which waits for the harness: its CPU time is counted
+            ep = run_episode(agent, env, scenarios[k % len(scenarios)], EVAL_SEED_BASE + seed + k)
             walls.append(time.perf_counter() - t0)
             py1, h1 = _cpu_s()
             cpus.append(py1 - py0 + h1 - h0)

@@ -51,10 +51,11 @@ class PrivilegedPolicyAgent(PolicyAgent):
     episode length it trained with). A bound for the report, not a robot's controller."""
 
     def __init__(self, actor: ActorMLP, duration_s: float, name: str = "teacher"):
-        from sonarfollow.agents.asymmetric import PRIVILEGED
+        from sonarfollow.agents.asymmetric import PRIVILEGED, privileged
 
         super().__init__(actor, name)
         self.extra_inputs = len(PRIVILEGED)
+        self._privileged = privileged  # bound once: act runs every control period
         self._duration = duration_s
         self._info: dict | None = None
 
@@ -65,8 +66,6 @@ class PrivilegedPolicyAgent(PolicyAgent):
         self._info = info
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        from sonarfollow.agents.asymmetric import privileged
-
         if self._info is None:
             raise RuntimeError("a privileged policy needs observe(info) before act() (run it through the evaluation suite)")
-        return self.actor.act(np.concatenate([obs, privileged(self._info, self._duration)]).astype(np.float32))
+        return self.actor.act(np.concatenate([obs, self._privileged(self._info, self._duration)]).astype(np.float32))

@@ -93,8 +93,7 @@ def fine_tune(init: str | Path | None, seed: int, steps: int, out: str | Path, p
     _, base = _load_init(init, n_obs)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    venv = make_batched(cfg.n_envs, config=env_cfg, privileged=True)
-    venv.env_method("set_nominal_prob", env_cfg.randomization.nominal_prob)
+    venv = make_batched(cfg.n_envs, config=env_cfg, privileged=True)  # the config's mix, no ramp
     bp = base.policy
     kw = {"net_arch": bp.net_arch, "activation_fn": bp.activation_fn, "log_std_init": cfg.policy.log_std_init,
           "n_actor_inputs": n_obs + len(PRIVILEGED) if privileged_actor else n_obs}
@@ -123,18 +122,17 @@ def distill(teacher: str | Path, init: str | Path | None, seed: int, rounds: int
     import numpy as np
     import torch
 
-    from sonarfollow.agents.ppo import PrivilegedPolicyAgent
+    from sonarfollow.agents.ppo import PolicyAgent, PrivilegedPolicyAgent
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     _check_budget(rounds, episodes)
     cfg, env_cfg = _configs(config, overrides, seed)
     n_obs = SonarFollowEnv(env_cfg).observation_space.shape[0]
-    tm = load_model(resolve_model(teacher))
-    n_t = getattr(tm.policy, "n_actor_inputs", None)
-    if n_t != n_obs + len(PRIVILEGED):
-        raise ModelError(f"{teacher} is not a privileged teacher of this env config (its actor takes {n_t} inputs; "
-                         f"a teacher takes the {n_obs} observation values and {len(PRIVILEGED)} privileged ones)")
-    labeller = PrivilegedPolicyAgent(actor_from_sb3_policy(tm.policy), env_cfg.episode.duration_s)
+    labeller = PolicyAgent.load(teacher, env_cfg=env_cfg)  # a teacher's actor gets the truth from the env's info
+    if not isinstance(labeller, PrivilegedPolicyAgent):
+        raise ModelError(f"{teacher} is not a privileged teacher of this env config (its actor takes "
+                         f"{labeller.actor.sizes[0]} inputs; a teacher takes the {n_obs} observation values and "
+                         f"{len(PRIVILEGED)} privileged ones)")
     _, model = _load_init(init, n_obs)
     torch.manual_seed(seed)
     torch.set_num_threads(1)
