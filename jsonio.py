@@ -19,6 +19,7 @@ import json
 import math
 import numbers
 import os
+import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -83,6 +84,44 @@ def write_json(path: str | Path, data: Any, default: Callable[[Any], Any] | None
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+    return path
+
+
+def _writable_folder(folder: Path, what: str) -> None:
+    """Refuse unless a file can be created in ``folder`` or, when it does not exist yet, in its
+    nearest existing ancestor (tried with a temporary file, removed at once: permissions, a
+    read-only file system and root's exemptions all as the real write will meet them)."""
+    probe = folder
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise NotADirectoryError(f"{what} cannot be made: a part of its path is a file ({probe})")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise PermissionError(f"{what} cannot be written: {probe} refuses a new file ({exc.strerror or exc})") from None
+
+
+def check_output_dir(path: str | Path, what: str = "--out") -> Path:
+    """Check, before any work, that the results folder ``path`` can be written (it exists as a
+    folder, or can be created); nothing is created. Raises an ``OSError`` naming it."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(f"{what} {path} is a file, not a folder")
+    _writable_folder(path, f"{what} {path}")
+    return path
+
+
+def check_output_file(path: str | Path, what: str = "--out") -> Path:
+    """Check, before any work, that the file ``path`` can be written (not a folder; its folder
+    writable or creatable); nothing is created. Raises an ``OSError`` naming it."""
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{what} {path} is a folder, not a file")
+    _writable_folder(path.parent, f"{what} {path}")
     return path
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 from sonarfollow.agents.evaluate import COMPARE_SEED_BASE as SEED_BASE, check_seeds
 from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
-from sonarfollow.jsonio import write_json
+from sonarfollow.jsonio import check_output_file, write_json
 
 KEYS = ("score", *WORLD_METRICS)
 
@@ -60,6 +60,8 @@ def table(results: dict) -> str:
 
 
 def main(specs: list[str], seeds: int, workers: int | None, out: str | None, env_config: str | None = None) -> int:
+    if out:
+        check_output_file(out)  # before the work, not after it
     groups = parse_groups(specs)
     results = compare(groups, seeds, workers, env_config=env_config)
     text = table(results)

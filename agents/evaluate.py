@@ -52,7 +52,7 @@ from tqdm import tqdm
 from sonarfollow.envs.config import ConfigError, EnvConfig, load_env_config
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE, robust_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
-from sonarfollow.jsonio import write_json
+from sonarfollow.jsonio import check_output_dir, write_json
 
 EVAL_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 2_000_000
@@ -407,10 +407,10 @@ def evaluate(agent_spec: str, env_config: str | None = None, seeds: int = DEFAUL
              robustness: bool = False) -> dict:
     env_cfg = load_env_config(env_config)
     label = (label or agent_spec) + (" (robustness)" if robustness else "")
+    out_dir = check_output_dir(out_dir or Path("results") / (label.replace(" (robustness)", "__robustness")
+                                                             .replace("/", "_").replace(":", "_")))
     eps = run_suite(agent_spec, env_cfg, seeds, workers, agent_kw, robustness=robustness)
     env_cfg = robust_config(env_cfg) if robustness else env_cfg
-    out_dir = Path(out_dir or Path("results") / (label.replace(" (robustness)", "__robustness")
-                                                 .replace("/", "_").replace(":", "_")))
     by = write_results(eps, out_dir, label, env_cfg)
     print(f"{label}: {len(eps)} episodes ({seeds} seeds × {len(env_cfg.episode.scenarios)} scenarios)")
     print(markdown_table(by))

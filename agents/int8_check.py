@@ -36,7 +36,7 @@ from sonarfollow.agents.evaluate import FLOOR_SEED_BASE, check_seeds
 from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.envs.robustness import nominal_config
-from sonarfollow.jsonio import write_json
+from sonarfollow.jsonio import check_output_file, write_json
 
 PERTURBATION = 1e-3
 """Relative size of the float policy's perturbations."""
@@ -136,6 +136,8 @@ def main(model: str | None, perturbations: int, seeds: int, workers: int | None,
     """Print the table (and write the JSON to ``out``, with what was checked); exit status 1 when
     int8 is worse than float beyond the floor on any metric in any world (a metric undefined for
     float or int8, an RMS with the leader never in the beam, is neither)."""
+    if out:
+        check_output_file(out)  # before the work, not after it
     results = check(model, perturbations, seeds, workers, env_config, qat)
     print(table(results))
     failed = [f"{w} {m}" for w, ms in results.items() for m, v in ms.items() if v["passes"] is False]

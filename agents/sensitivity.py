@@ -37,7 +37,7 @@ from sonarfollow.agents.evaluate import (DEFAULT_SEEDS, SENSITIVITY_SEED_BASE, c
                                          summarise_by_scenario)
 from sonarfollow.envs.config import CONFIG_DIR, ConfigError, EnvConfig, load_env_config
 from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, nominal_config, off_ranges, robust_config, with_ranges
-from sonarfollow.jsonio import write_json
+from sonarfollow.jsonio import check_output_file, write_json
 
 ROW_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "echo_frac")
 SENSING = ("beam_width_frac", "max_incidence_deg", "corner_echo_range_m", "sonar_noise_std_m", "mount_yaw_deg",
@@ -178,6 +178,8 @@ def table(results: dict) -> str:
 
 def main(agent: str, seeds: int, workers: int | None, out: str | None, env_config: str | None = None,
          keys: str | None = None, leave_out: bool = False, groups: bool = False) -> int:
+    if out:
+        check_output_file(out)  # before the work, not after it
     names = None if keys is None else [k.strip() for k in keys.split(",") if k.strip()]
     results = sensitivity(agent, env_config, seeds, workers, names, leave_out=leave_out, groups=groups)
     how = ("the drive and floor's ranges, then the sonars'" if groups else

@@ -31,7 +31,7 @@ from sonarfollow.agents.train import _atomic_save, behaviour_clone, collect_labe
 from sonarfollow.config import deep_merge
 from sonarfollow.envs.config import ConfigError
 from sonarfollow.export.actor import ModelError, actor_from_sb3_policy, load_model, resolve_model
-from sonarfollow.jsonio import write_json
+from sonarfollow.jsonio import check_output_dir, write_json
 
 FINE_TUNE_SEED_BASE = 4_000_000
 """The fine-tunes' env seeds: env ``i`` of seed ``s`` starts from ``+ 1000·s + i`` (training seeds,
@@ -172,7 +172,7 @@ def run(init: str | Path | None, seeds: list[int], steps: int, rounds: int, epis
     check_seeds("teacher", eval_seeds)
     envs = [_configs(config, None, s)[1] for s in seeds]  # every seed's config valid
     init_path, _ = _load_init(init, SonarFollowEnv(envs[0]).observation_space.shape[0])
-    out_dir = Path(out_dir)
+    out_dir = check_output_dir(out_dir)
     groups: dict[str, list[Path]] = {"initial": [init_path], "teacher": [], "control": [], "student": []}
     for seed in seeds:
         d = out_dir / f"seed{seed}"

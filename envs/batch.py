@@ -35,7 +35,7 @@ from gymnasium.vector.utils import batch_space
 
 from sonarfollow.envs import core
 from sonarfollow.envs.config import EnvConfig, load_env_config
-from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.envs.sonar_follow import SonarFollowEnv, real_actions
 
 AUTORESET_MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
 
@@ -128,7 +128,7 @@ class SonarFollowVectorEnv(VectorEnv):
         return obs, self._vector_infos(infos)
 
     def _check_actions(self, actions) -> list[list[float]]:
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_actions(actions)
         if a.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2) (left, right duty per env), got {a.shape}")
         bad = ~np.isfinite(a).all(axis=1)

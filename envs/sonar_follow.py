@@ -19,6 +19,16 @@ from sonarfollow.envs.world import World
 REWARD_TERMS = ("gap", "in_band", "bearing", "collision", "lost", "effort", "search")
 
 
+def real_actions(action) -> np.ndarray:
+    """The action as float64, refused (a ``ValueError``) unless it is made of real numbers:
+    a complex duty would lose its imaginary part silently (NumPy's ComplexWarning), a string or
+    an object is no duty at all."""
+    a = np.asarray(action)
+    if a.dtype.kind not in "iuf":
+        raise ValueError(f"action must be real numbers (duties in [-1, 1]), got dtype {a.dtype}: {a.tolist()!r}")
+    return a.astype(np.float64)
+
+
 class SonarFollowEnv(gym.Env):
     """A four-wheel skid-steer robot follows a leader robot using only two HC-SR04 sonars.
 
@@ -181,7 +191,7 @@ class SonarFollowEnv(gym.Env):
     def step(self, action):
         if self.world is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        a = real_actions(action).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must have 2 elements (left, right duty), got shape {np.shape(action)}")
         dl, dr = a.tolist()

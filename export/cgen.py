@@ -414,7 +414,10 @@ def load_header_model(header: str | Path) -> QuantModel:
         path = path / HEADER_NAME
     if not path.is_file():
         raise HeaderError(f"no exported policy header at {path}")
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise HeaderError(f"{path}: not an exported header: not UTF-8 text (byte {exc.start})") from None
     try:  # a number that is none, an array of the wrong length: all ValueErrors, named with the file
         q, crc = _parse_header(text)
     except ValueError as exc:

@@ -19,8 +19,8 @@ from sonarfollow.envs.config import load_env_config
 from sonarfollow.export.actor import ActorMLP, ModelError, fold_normalisation, load_actor, resolve_model
 from sonarfollow.export.cgen import HEADER_NAME, model_bytes, render_header
 from sonarfollow.export.qat import quantize_with_qat, resolve_qat, training_env_config
-from sonarfollow.export.quantize import QuantModel, calibration_observations, forward_int, quantize
-from sonarfollow.jsonio import dumps
+from sonarfollow.export.quantize import QuantModel, calibration_observations, forward_int, model_to_dict, quantize
+from sonarfollow.jsonio import check_output_dir, dumps
 
 POLICY_FLASH_BUDGET_B = UNO.policy_flash_budget_b
 """Flash the model data may take: a quarter of the Uno, leaving room for the firmware."""
@@ -172,18 +172,18 @@ def build_c_export(model: str | Path | None = None, env_config: str | None = Non
         "error_rollouts": action_error(actor, q, calib),
         "error_random": action_error(actor, q, q.inputs.random_observations(10_000, 0)),
         "qat": qat_record,
+        "int8_model": model_to_dict(q),  # weights only: the header is rendered from exactly this
     }
     return q, header, meta
 
 
 def _check_folder(folder: Path) -> None:
-    """Refuse, before any work (QAT fine-tunes for seconds), an output folder that cannot be one."""
-    for p in (folder, *folder.parents):
-        if p.exists():
-            if not p.is_dir():
-                raise ExportError(f"output folder {folder} is a file" if p == folder else
-                                  f"output folder {folder} cannot be made: a part of its path is a file")
-            return
+    """Refuse, before any work (QAT fine-tunes for minutes), an output folder that cannot be
+    written: a file, a path through a file, or a read-only place."""
+    try:
+        check_output_dir(folder, "output folder")
+    except OSError as exc:
+        raise ExportError(str(exc)) from None
 
 
 def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | None = None,
@@ -198,6 +198,8 @@ def export_c(model: str | Path | None, out_dir: str | Path, env_config: str | No
 def export_onnx(model: str | Path | None, out_dir: str | Path) -> dict:
     import torch
 
+    out = Path(out_dir)
+    _check_folder(out)
     path = resolve_model(model)
     actor = fold_normalisation(load_actor(path))
     layers: list[torch.nn.Module] = []
@@ -210,7 +212,6 @@ def export_onnx(model: str | Path | None, out_dir: str | Path) -> dict:
             layers.append(torch.nn.ReLU() if actor.activation == "relu" else torch.nn.Tanh())
     layers.append(torch.nn.Hardtanh(-1.0, 1.0))
     net = torch.nn.Sequential(*layers).eval()
-    out = Path(out_dir)
     with tempfile.TemporaryDirectory() as tmp:
         tmp_path = Path(tmp) / "policy.onnx"
         torch.onnx.export(net, torch.zeros(1, actor.sizes[0]), str(tmp_path), input_names=["obs"],

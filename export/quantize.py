@@ -212,3 +212,42 @@ def rollout_observations(policy, env_cfg, seed_base: int, episodes_per_scenario:
     """The observations of :func:`rollout_steps`."""
     out = [obs for _, obs, _ in rollout_steps(policy, env_cfg, seed_base, episodes_per_scenario)]
     return np.asarray(out, dtype=np.float32)
+
+
+# -- the int8 model as data (weights only: the export's policy.json carries it) ------------------
+def model_to_dict(q: QuantModel) -> dict:
+    """``q`` as plain JSON data: integer arrays as nested lists, the observation by its signature."""
+    return {"inputs_signature": q.inputs.signature(), "source_digest": q.source_digest,
+            "act_scales": q.act_scales,
+            "layers": [{"w": l.w.tolist(), "b": l.b.tolist(), "shift": l.shift.tolist(), "lo": int(l.lo),
+                        "hi": int(l.hi)} for l in q.layers],
+            "golden_in": np.asarray(q.golden_in).tolist(), "golden_out": np.asarray(q.golden_out).tolist()}
+
+
+def _ints(values, dtype, what: str) -> np.ndarray:
+    """An integer array of ``dtype`` from JSON lists, refused if any value is not an integer of it."""
+    a = np.asarray(values)
+    info = np.iinfo(dtype)
+    if a.size and (a.dtype.kind not in "iu" or a.min() < info.min or a.max() > info.max):
+        raise ModelError(f"{what}: expected {np.dtype(dtype).name} integers")
+    return a.astype(dtype)
+
+
+def model_from_dict(data: dict, spec: ObservationSpec) -> QuantModel:
+    """The :class:`QuantModel` :func:`model_to_dict` wrote, for the observation ``spec`` (its
+    signature must be the one recorded); the golden vectors must come out of the weights."""
+    try:
+        if data["inputs_signature"] != spec.signature():
+            raise ModelError(f"the int8 model was exported for the observation {data['inputs_signature']!r}, "
+                             f"not {spec.signature()!r}")
+        layers = [QLayer(_ints(l["w"], np.int8, f"layer {i} weights"), _ints(l["b"], np.int32, f"layer {i} biases"),
+                         _ints(l["shift"], np.uint8, f"layer {i} shifts"), int(l["lo"]), int(l["hi"]))
+                  for i, l in enumerate(data["layers"])]
+        q = QuantModel(layers, spec, data["act_scales"], str(data["source_digest"]),
+                       _ints(data["golden_in"], np.int64, "golden inputs"),
+                       _ints(data["golden_out"], np.int64, "golden outputs"))
+    except (KeyError, TypeError) as exc:
+        raise ModelError(f"not an int8 model record (missing or malformed {exc})") from None
+    if not np.array_equal(forward_int(q, q.golden_in), q.golden_out):
+        raise ModelError("the int8 model misses its own golden vectors")
+    return q

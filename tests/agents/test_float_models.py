@@ -16,6 +16,8 @@ from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.export import export as ex
 
+pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
+
 N_OBS = SonarFollowEnv().observation_space.shape[0]
 
 

@@ -1,6 +1,16 @@
 """The shipped policy: it loads, it fits the export, and the firmware's header is its export."""
 
+import copy
+import hashlib
+
+import numpy as np
 import pytest
+
+from sonarfollow.contract import ObservationSpec
+from sonarfollow.envs.config import load_env_config
+from sonarfollow.export.actor import ModelError
+from sonarfollow.export.cgen import HEADER_NAME, render_header
+from sonarfollow.export.quantize import calibration_observations, forward_int, model_from_dict
 
 from sonarfollow.export.actor import load_actor
 from sonarfollow.export.actor import DEFAULT_MODEL
@@ -8,6 +18,8 @@ from sonarfollow.export.export import build_c_export
 from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
 from sonarfollow.agents.train import score
 from sonarfollow.jsonio import read_json
+
+pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
 
 
 def test_shipped_policy_has_its_record():
@@ -24,10 +36,50 @@ def test_shipped_policy_has_its_record():
     assert ppo["collision_rate"] <= base["collision_rate"] and ppo["lost_rate"] <= base["lost_rate"]
 
 
+GENERATED = FIRMWARE_DIR / "sonarfollow" / "src" / "generated"
+
+
+def test_committed_firmware_header_is_the_stored_int8_model_of_the_shipped_policy():
+    """Integers only, so exact on any machine: the committed header is the rendering of the
+    weights-only int8 model its policy.json records, and that record names the shipped float
+    model by its sha256."""
+    meta = read_json(GENERATED / "policy.json")
+    assert meta["model_sha256"] == hashlib.sha256(DEFAULT_MODEL.read_bytes()).hexdigest()
+    assert meta["actor_digest"] == load_actor(DEFAULT_MODEL).digest()
+    q = model_from_dict(meta["int8_model"], ObservationSpec.from_env(load_env_config()))
+    committed = (GENERATED / HEADER_NAME).read_text()
+    assert committed == render_header(q, "sonarfollow export", meta["model_sha256"], meta["model"])
+    assert q.source_digest == meta["actor_digest"]
+
+
+def test_a_stored_int8_model_is_checked():
+    meta = read_json(GENERATED / "policy.json")
+    spec = ObservationSpec.from_env(load_env_config())
+    bad = copy.deepcopy(meta["int8_model"])
+    bad["layers"][0]["w"][0][0] = 300  # not an int8
+    with pytest.raises(ModelError, match="layer 0 weights: expected int8"):
+        model_from_dict(bad, spec)
+    bad = copy.deepcopy(meta["int8_model"])
+    bad["layers"][2]["b"][0] += 1 << 12  # the golden vectors no longer come out
+    with pytest.raises(ModelError, match="golden"):
+        model_from_dict(bad, spec)
+    with pytest.raises(ModelError, match="malformed|missing"):
+        model_from_dict({"inputs_signature": spec.signature()}, spec)
+
+
 @pytest.mark.default_qat
-def test_committed_firmware_header_is_the_export_of_the_shipped_policy():
+def test_qat_reproduces_the_stored_int8_model_within_tolerance():
+    """QAT is torch float arithmetic (SGD over many rounds): its result differs between CPUs,
+    thread counts and kernels, so this compares what the int8 models *do*, not their bytes. The
+    committed header's CRC is checked exactly above, against the stored integer model."""
     actor = load_actor(DEFAULT_MODEL)
     assert actor.sizes == [12, 16, 16, 2]  # the default observation's 12 inputs
-    _, header, _ = build_c_export(None)
-    committed = (FIRMWARE_DIR / "sonarfollow" / "src" / "generated" / "sf_policy_data.h").read_text()
-    assert committed == header, "re-export: sonarfollow export --out firmware/sonarfollow/src/generated"
+    q, _, meta = build_c_export(None)
+    spec = ObservationSpec.from_env(load_env_config())
+    stored = model_from_dict(read_json(GENERATED / "policy.json")["int8_model"], spec)
+    assert meta["qat"]["variant"] == read_json(GENERATED / "policy.json")["qat"]["variant"]
+    x = np.concatenate([spec.ints_from_obs(calibration_observations(actor, load_env_config())),
+                        spec.ints_from_obs(spec.random_observations(10_000, 0))])
+    diff = np.abs(forward_int(q, x) - forward_int(stored, x))  # PWM units, of 255
+    assert diff.mean() <= 1.0, f"mean |Δpwm| {diff.mean():.2f}"
+    assert np.mean(diff > 8) <= 0.01, f"{100 * np.mean(diff > 8):.1f} % of outputs differ by more than 8 PWM"

@@ -13,6 +13,8 @@ from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.export.actor import DEFAULT_MODEL, ModelError, actor_from_sb3_policy, load_actor, load_model
 
+pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
+
 # one PPO rollout of 2 envs, 2-s episodes
 TINY = {"n_envs": 2, "ppo": {"n_steps": 256, "batch_size": 128, "n_epochs": 1},
         "env_overrides": {"episode": {"duration_s": 2.0}}}
@@ -26,7 +28,7 @@ def teacher_zip(tmp_path_factory):
     return out
 
 
-def test_a_widened_teacher_acts_exactly_as_its_initial_policy(rng):
+def test_a_widened_teacher_acts_as_its_initial_policy(rng):
     from stable_baselines3 import PPO
     import torch
 
@@ -41,11 +43,19 @@ def test_a_widened_teacher_acts_exactly_as_its_initial_policy(rng):
     T.widen(base.policy, model.policy)
     wide, narrow = actor_from_sb3_policy(model.policy), actor_from_sb3_policy(base.policy)
     assert wide.sizes[0] == N_OBS + len(PRIVILEGED) and narrow.sizes[0] == N_OBS
+    # the weights, exactly (a copy, no arithmetic): the robot's columns as they were, the
+    # privileged ones zero, every other tensor (the actor's later layers, the critic) the same
+    first = "mlp_extractor.policy_net.0.weight"
+    wide_sd, narrow_sd = model.policy.state_dict(), base.policy.state_dict()
+    assert torch.equal(wide_sd[first][:, :N_OBS], narrow_sd[first]) and not wide_sd[first][:, N_OBS:].any()
+    for k, v in wide_sd.items():
+        assert k == first or torch.equal(v, narrow_sd[k]), k
+    # the outputs within float tolerance: a wider product sums in another order (BLAS blocking,
+    # SIMD width and thread count differ between CPUs), so its last bits may differ
     x = rng.uniform(-1, 1, (64, N_OBS + len(PRIVILEGED))).astype(np.float32)
-    assert np.array_equal(wide.act(x), narrow.act(x[:, :N_OBS]))
-    # the critic is the initial policy's, value for value
+    np.testing.assert_allclose(wide.act(x), narrow.act(x[:, :N_OBS]), rtol=1e-5, atol=1e-6)
     obs = torch.as_tensor(x)
-    assert torch.equal(model.policy.predict_values(obs), base.policy.predict_values(obs))
+    torch.testing.assert_close(model.policy.predict_values(obs), base.policy.predict_values(obs), rtol=1e-5, atol=1e-6)
 
     other = PPO(AsymmetricActorCriticPolicy, venv, seed=0, device="cpu",
                 policy_kwargs={**kw, "net_arch": {"pi": [8, 8], "vf": [64, 64]}})

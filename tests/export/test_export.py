@@ -9,6 +9,8 @@ from sonarfollow.export.actor import ActorMLP, ModelError, check_architecture, l
 from sonarfollow.export import export as ex
 from tests.export.conftest import N_OBS, random_actor
 
+pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
+
 
 def test_export_writes_a_generated_header(sb3_model_path, tmp_path):
     meta = ex.export_c(sb3_model_path, tmp_path / "out")

@@ -21,6 +21,8 @@ from sonarfollow.export.quantize import calibrate, forward_int, quantize
 
 from .conftest import N_OBS, random_actor
 
+pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
+
 TINY = QATConfig(rounds=1, epochs=2, batch_size=512, select_episodes=1)
 
 
