@@ -53,6 +53,10 @@ class Chip:
     """Inference buffers the model may take (on the stack)."""
     micros_resolution_us: int
     """Resolution of Arduino's micros() at f_cpu (echoes are timed with it)."""
+    sram_budget_b: int = 1_536
+    """The most SRAM a build may take at its painted high-water mark (static data + the deepest
+    stack measured on the simulated chip): 3/4 of the chip, the rest room to spare. A build over
+    it is refused (``firmware/tools/size.py`` for the static part, the stack tests for the rest)."""
 
 
 UNO = Chip("atmega328p", 16_000_000, flash_b=32_256, sram_b=2_048, firmware_flash_goal_b=8_192,
@@ -139,6 +143,13 @@ class Board:
     upload_baud: int = 115_200
     sketch_flash_b: int = 32_256
     """Flash a sketch may take: the chip's 32 KB minus the bootloader."""
+
+    @property
+    def flash_budget_b(self) -> int:
+        """The most flash a build may take on this board: its own limit with 10 % headroom,
+        rounded down to 100 B (Uno 32,256 → 29,000 B; Hercules 30,720 → 27,600 B). A build
+        over it is refused (``firmware/tools/size.py``)."""
+        return self.sketch_flash_b * 9 // 10 // 100 * 100
 
     @property
     def pwm_top(self) -> int:

@@ -29,8 +29,9 @@ PYTHON ?= $(firstword $(wildcard $(abspath ../.venv/bin/python)) python3)
 # bootloader's baud: from sonarfollow/contract.py
 CHIP := $(shell cd .. && $(PYTHON) -c "import sys; sys.path.insert(0, '.'); \
   from contract import UNO as c, board; b = board('$(BOARD)'); \
-  print(b.sketch_flash_b, c.sram_b, c.firmware_flash_goal_b, c.firmware_sram_goal_b, b.upload_baud)" 2>/dev/null)
-ifneq ($(words $(CHIP)),5)
+  print(b.sketch_flash_b, c.sram_b, c.firmware_flash_goal_b, c.firmware_sram_goal_b, b.upload_baud, \
+        b.flash_budget_b, c.sram_budget_b)" 2>/dev/null)
+ifneq ($(words $(CHIP)),7)
 BOARD_ERROR := BOARD=$(BOARD): not a board of sonarfollow/contract.py BOARDS (or $(PYTHON) cannot read the contract)
 endif
 FLASH_LIMIT ?= $(word 1,$(CHIP))
@@ -38,6 +39,8 @@ SRAM_LIMIT  ?= $(word 2,$(CHIP))
 FLASH_GOAL  ?= $(word 3,$(CHIP))
 SRAM_GOAL   ?= $(word 4,$(CHIP))
 UPLOAD_BAUD ?= $(word 5,$(CHIP))
+FLASH_BUDGET ?= $(word 6,$(CHIP))
+SRAM_BUDGET  ?= $(word 7,$(CHIP))
 
 DEFS := -DSF_CONTROLLER=SF_CONTROLLER_$(shell echo $(CONTROLLER) | tr a-z A-Z) \
         -DSF_BOARD=1 -DSF_BOARD_$(shell echo $(BOARD) | tr a-z A-Z) \
@@ -74,7 +77,7 @@ endif
 
 size: build
 	@python3 tools/size.py $(ELF) --flash-limit $(FLASH_LIMIT) --sram-limit $(SRAM_LIMIT) \
-	  --flash-goal $(FLASH_GOAL) --sram-goal $(SRAM_GOAL)
+	  --flash-goal $(FLASH_GOAL) --sram-goal $(SRAM_GOAL) --flash-budget $(FLASH_BUDGET) --sram-budget $(SRAM_BUDGET)
 
 # uno: Optiboot at 115200, reset by the board's USB-serial chip. hercules: no USB-serial chip of
 # its own; an FTDI-style 5 V adapter (GND, 5V, TX->RX, RX->TX, DTR->reset through 100 nF) to the

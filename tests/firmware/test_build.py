@@ -62,6 +62,22 @@ def test_size_check_fails_over_the_hard_limits(policy_elf):
     assert res.returncode == 1 and "exceeds" in res.stderr
 
 
+def test_size_check_refuses_a_build_over_its_budget(policy_elf):
+    flash, _ = _sizes(policy_elf)
+    res = subprocess.run([sys.executable, str(FIRMWARE_DIR / "tools" / "size.py"), str(policy_elf), "--flash-limit",
+                          str(UNO.flash_b), "--sram-limit", str(UNO.sram_b), "--flash-goal", str(GOAL[0]),
+                          "--sram-goal", str(GOAL[1]), "--flash-budget", str(flash - 1), "--sram-budget", "1536"],
+                         capture_output=True, text=True)
+    assert res.returncode == 1 and f"exceeds the build's budget of {flash - 1} B" in res.stderr
+
+
+def test_the_budgets_are_the_boards_limits_less_their_headroom():
+    from sonarfollow.contract import BOARDS
+
+    assert BOARDS["uno"].flash_budget_b == 29_000 and BOARDS["hercules"].flash_budget_b == 27_600
+    assert UNO.sram_budget_b == 1_536
+
+
 def test_a_policy_for_another_sonar_range_does_not_build(policy_export, tmp_path):
     _, header = policy_export
     bad = tmp_path / "sf_policy_data.h"

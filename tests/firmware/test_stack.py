@@ -37,7 +37,7 @@ def test_static_data_and_stack_fit_the_sram_goal(build, harness, policy_elf, spa
     assert s["static_b"] == static
     assert s["static_b"] + s["sram_free"] + s["stack_b"] == UNO.sram_b
     assert 16 <= s["stack_b"]  # return addresses and the kernel's saved registers at the least
-    assert s["static_b"] + s["stack_b"] <= GOAL[1]
+    assert s["static_b"] + s["stack_b"] <= GOAL[1] <= UNO.sram_budget_b
 
 
 def test_a_deeper_stack_is_measured(harness, policy_export, policy_elf, tmp_path):
