@@ -8,6 +8,14 @@ dead-band and coasting are exercised), resets included. The digest hashes, per s
 observation's bytes, the reward and its terms, termination and truncation, the poses, velocities,
 energy, ticks, echo widths, gap and bearing as IEEE doubles.
 
+The digest is of IEEE doubles from pymunk, NumPy and the C library's ``libm``, which differ in the
+last bits between C libraries (and their CPU-dispatched variants), so the file also records the
+float environment it was recorded on (:func:`fingerprint`): the bit-for-bit check runs where that
+matches; everywhere, the end of every case must lie within ``TOLERANCE`` of the recording (a
+10⁻¹² relative change of the follower's mass moves it by < 10⁻¹² m; a change of the physics by
+far more), and the compiled core must be the Python reference bit for bit on the same machine
+(``test_core.py``).
+
 Record again (only when the physics is meant to change, never for a speed-up)::
 
     python -m tests.envs.golden --write
@@ -17,6 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import platform
 import struct
 import sys
 from pathlib import Path
@@ -27,6 +36,23 @@ from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
 GOLDEN = Path(__file__).with_name("golden_trajectories.json")
 STEPS = 300
+FINGERPRINT_KEY = "_recorded_on"
+TOLERANCE = 1e-9
+"""How far from the recording an end pose [m, rad] or energy [J] may lie where the float
+environment is not the recording's."""
+
+
+def fingerprint() -> dict:
+    """What the doubles of a rollout depend on besides the code: the machine, the C library
+    (libm) and its FMA-dispatched variants, pymunk and NumPy."""
+    import pymunk
+
+    try:
+        flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
+    except OSError:
+        flags = ""
+    return {"machine": platform.machine(), "libc": "-".join(platform.libc_ver()), "fma": " fma" in flags,
+            "pymunk": pymunk.version, "numpy": np.__version__}
 
 _RAND = "configs/env/randomized.yaml"
 CASES: dict[str, tuple[str | None, dict | None, str, int]] = {
@@ -103,7 +129,7 @@ def rollout_digest(name: str, steps: int = STEPS) -> dict:
 
 
 def record() -> dict:
-    return {name: rollout_digest(name) for name in CASES}
+    return {FINGERPRINT_KEY: fingerprint(), **{name: rollout_digest(name) for name in CASES}}
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The env's trajectories are those recorded before the compiled physics core (``golden.py``):
-every observation, reward, pose, velocity and energy bit for bit, on every case."""
+every observation, reward, pose, velocity and energy bit for bit, on every case, where the float
+environment (libm, pymunk, NumPy) is the recording's; within ``TOLERANCE`` at the end everywhere."""
 
 import dataclasses
 import json
@@ -10,9 +11,10 @@ import pytest
 
 from sonarfollow.envs import core, robot
 
-from tests.envs.golden import CASES, GOLDEN, rollout_digest
+from tests.envs.golden import CASES, FINGERPRINT_KEY, GOLDEN, TOLERANCE, fingerprint, rollout_digest
 
 RECORDED = json.loads(GOLDEN.read_text())
+RECORDED_ON = RECORDED.pop(FINGERPRINT_KEY)
 
 
 def test_every_case_has_a_recording():
@@ -28,11 +30,25 @@ CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(  # make te
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_trajectory_is_the_recorded_one_bit_for_bit(name, which, monkeypatch):
     """Either core: the Python reference and the compiled one both reproduce the recording."""
+    if fingerprint() != RECORDED_ON:
+        pytest.skip(f"recorded on {RECORDED_ON}, this machine is {fingerprint()}: other libm/pymunk/NumPy doubles; "
+                    "the tolerance check and the compiled-vs-Python check (test_core.py) run here")
     monkeypatch.setenv(core.CORE_ENV, which)
     got = rollout_digest(name)
     want = RECORDED[name]
     assert got["follower_pose"] == want["follower_pose"] and got["energy_j"] == want["energy_j"], name
     assert got == want, f"{name}: the rollout's digest changed (same end pose; some step differs)"
+
+
+@pytest.mark.parametrize("which", CORES)
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_trajectory_ends_where_the_recorded_one_does(name, which, monkeypatch):
+    """On any machine: the same resets and collisions, the end pose and energy within TOLERANCE."""
+    monkeypatch.setenv(core.CORE_ENV, which)
+    got, want = rollout_digest(name), RECORDED[name]
+    assert (got["resets"], got["collisions"]) == (want["resets"], want["collisions"]), name
+    assert got["follower_pose"] == pytest.approx(want["follower_pose"], rel=0, abs=TOLERANCE), name
+    assert got["energy_j"] == pytest.approx(want["energy_j"], rel=0, abs=TOLERANCE), name
 
 
 def test_the_digest_sees_a_one_ulp_change(monkeypatch):
