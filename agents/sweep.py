@@ -9,13 +9,15 @@ the trial's values; its objective is a metric of its best model on the validatio
 (``train.penalties``); the default metric ``score`` makes the objective exactly that score.
 
 The study lives in an Optuna storage: ``sqlite:///runs/sweeps.db`` by default, or any RDB URL
-(``postgresql://...``) with ``--storage``, so that workers on several machines running the
-same command share its trials. Trials send a heartbeat; a worker that dies leaves a trial
-whose heartbeat stops, which the next worker to look marks failed and re-queues with the
-same values (Optuna's heartbeat and ``RetryHeartbeatStaleTrialCallback``). Every worker stays
-until the study has its number of finished trials, so a re-queued trial always finds one; a
-rerun of the command continues the study. Trials are pruned from the periodic validation
-evaluation of training (Optuna's pruners on the model-selection score).
+(``postgresql://user@host/db``, on psycopg2, the password from ``PGPASSWORD`` or ``~/.pgpass``)
+given by ``--storage`` or ``$SONARFOLLOW_SWEEP_STORAGE``, so that workers on several machines
+running the same command share its trials; no URL is printed with its password. Trials send a
+heartbeat; a worker that dies leaves a trial whose heartbeat stops, which the next worker to
+look marks failed and re-queues with the same values (Optuna's heartbeat and
+``RetryHeartbeatStaleTrialCallback``). Every worker stays until the study has its number of
+finished trials, so a re-queued trial always finds one; a rerun of the command continues the
+study. Trials are pruned from the periodic validation evaluation of training (Optuna's pruners
+on the model-selection score).
 
 The sweep folder ``runs/sweep__<study>/`` holds each trial's config (``trials/``), its run
 folder, ``results.md`` / ``results.csv`` and the plots ``optimization_history.png`` and
@@ -30,6 +32,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import socket
 import time
 import typing
@@ -47,7 +50,8 @@ from sonarfollow.config import ConfigError, StrictModel, config_path, deep_merge
 from sonarfollow.envs.config import ENV_SCHEMA_VERSION, EnvConfig
 from sonarfollow.jsonio import read_json, write_json
 
-METRIC_SIGN = {"score": 1.0, "rms_gap_m": -1.0, "in_band": 1.0, "dduty": -1.0, "energy_j": -1.0}
+METRIC_SIGN = {"score": 1.0, "track_err_median_m": -1.0, "in_beam_rms_m": -1.0, "in_band": 1.0, "dduty": -1.0,
+               "energy_j": -1.0}
 """Objective metrics of the validation episodes and their sense (the objective is maximised)."""
 RESERVED = {"total_timesteps": "budget_steps", "env_config": "env_config"}
 """Training keys the sweep file sets itself (and the sweep file's key that does)."""
@@ -318,7 +322,7 @@ def objective_value(summary: dict, metric: str) -> float:
     penalties: ``train.score`` itself for ``score``."""
     if metric == "score":
         return score(summary)
-    value = rms_or_worst(summary) if metric == "rms_gap_m" else summary[metric]
+    value = rms_or_worst(summary) if metric == "in_beam_rms_m" else summary[metric]
     return METRIC_SIGN[metric] * value + penalties(summary)
 
 
@@ -408,56 +412,116 @@ def _run_trial(trial, sweep: Sweep, folder: Path) -> float:
     value, s = validation_objective(run_dir / "best_model.zip", env_cfg, sweep.seeds(cfg), sweep.cfg.objective.metric)
     meta = read_json(run_dir / "meta.json")
     trial.set_user_attr("metrics", {k: s[k] for k in METRIC_SIGN if k in s} | {
-        "collision_rate": s["collision_rate"], "lost_rate": s["lost_rate"]})
+        "left_behind_rate": s["left_behind_rate"], "collision_rate": s["collision_rate"], "lost_rate": s["lost_rate"]})
     trial.set_user_attr("best_step", meta.get("best_step"))
     trial.set_user_attr("train_seconds", meta.get("train_seconds"))
     return value
 
 
 # -- the study -------------------------------------------------------------------------------------
+STORAGE_ENV = "SONARFOLLOW_SWEEP_STORAGE"
+"""The storage URL when no ``--storage`` is given (before the SQLite default)."""
+# Masks for a URL's password wherever it shows, parsed or not: scheme://user:PASSWORD@ (to the
+# last @ before a space, as a password may hold an unencoded @ or :) and password=PASSWORD (a
+# query's, or a libpq connection string's, quoted or not)
+_USER_PASSWORD = re.compile(r"(\w[\w+.-]*:/*[^:/@\s]*:)\S*@")
+_KEY_PASSWORD = re.compile(r"(\bpassword\s*=\s*)('(?:[^'\\]|\\.)*'|[^&\s'\"]*)", re.IGNORECASE)
+
+
 def default_storage(runs_dir: str | Path) -> str:
     return f"sqlite:///{Path(runs_dir) / 'sweeps.db'}"
 
 
-def _storage(url: str, w: WorkerConfig):
+def resolve_storage(storage: str | None, runs_dir: str | Path) -> str:
+    """``--storage``, else ``$SONARFOLLOW_SWEEP_STORAGE``, else ``sqlite:///<runs_dir>/sweeps.db``."""
+    return storage or os.environ.get(STORAGE_ENV) or default_storage(runs_dir)
+
+
+def storage_url(url: str):
+    """The storage URL as SQLAlchemy is given it. A bare ``postgresql://`` (or ``postgres://``)
+    URL means psycopg2, the sweep extra's driver (SQLAlchemy 2 alone takes it for psycopg 3); an
+    explicit driver (``postgresql+psycopg://``) stays. The password need not be in the URL,
+    which the command line (and ``ps``) would show: psycopg2 then passes none, and libpq takes
+    ``$PGPASSWORD``, else its password file (``~/.pgpass``, or ``$PGPASSFILE``)."""
+    from sqlalchemy.engine import make_url
+
+    u = make_url(url)
+    if u.drivername in ("postgresql", "postgres"):
+        u = u.set(drivername="postgresql+psycopg2")
+    return u
+
+
+def _holds_studies(u) -> bool:
+    """Whether the storage has Optuna's tables, found without creating them (nor a SQLite file)."""
+    import sqlalchemy
+
+    if (u.get_backend_name() == "sqlite" and u.database not in (None, "", ":memory:") and not u.query.get("uri")
+            and not Path(u.database).is_file()):
+        return False
+    engine = sqlalchemy.create_engine(u)
+    try:
+        return sqlalchemy.inspect(engine).has_table("studies")
+    finally:
+        engine.dispose()
+
+
+def _storage(url: str, w: WorkerConfig, create: bool = True):
+    """The study storage; None, with nothing created, if it holds no study and ``create`` is off."""
     import optuna
 
     try:
+        u = storage_url(url)
+        if not create and not _holds_studies(u):
+            return None
+        # Optuna takes the URL as a string (with the password), str.format'ed for its template
+        # {SCHEMA_VERSION}: a brace is the URL's own (SQLAlchemy 2.1 encodes them; older may not)
+        text = u.render_as_string(hide_password=False).replace("{", "{{").replace("}", "}}")
         return optuna.storages.RDBStorage(
-            url, heartbeat_interval=w.heartbeat_s, grace_period=w.grace_s,
+            text, heartbeat_interval=w.heartbeat_s, grace_period=w.grace_s,
             heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=w.max_retries),
             engine_kwargs={"pool_pre_ping": True})
     except Exception as exc:  # SQLAlchemy's own errors: bad URL, server down, missing driver
-        raise RuntimeError(f"cannot open the study storage {_safe(url)}: {type(exc).__name__}: {exc}") from None
+        raise RuntimeError(f"cannot open the study storage {_safe(url)}: {type(exc).__name__}: "
+                           f"{_mask(str(exc))}") from None
+
+
+def _mask(text: str) -> str:
+    """Text with the password of every URL in it masked (``user:***@``, ``password=***``)."""
+    return _KEY_PASSWORD.sub(r"\1***", _USER_PASSWORD.sub(r"\1***@", text))
 
 
 def _safe(url: str) -> str:
-    """A storage URL without its password."""
+    """A storage URL without its password: SQLAlchemy's rendering if it parses, and in any case
+    masked by pattern, so that no URL, parsed or not, shows its password."""
     from sqlalchemy.engine import make_url
 
     try:
-        return make_url(url).render_as_string(hide_password=True)
+        url = make_url(url).render_as_string(hide_password=True)
     except Exception:
-        return url
+        pass
+    return _mask(url)
 
 
 def open_study(sweep: Sweep, storage: str, create: bool = True):
-    """Create (or only load) the sweep's study; refuse a study made from a different sweep."""
+    """Create (or only load: nothing created) the sweep's study; refuse a study made from a
+    different sweep."""
     import optuna
 
-    st = _storage(storage, sweep.cfg.workers)
+    st = _storage(storage, sweep.cfg.workers, create)
     if create:
         study = optuna.create_study(study_name=sweep.study, storage=st, direction="maximize", load_if_exists=True)
     else:
         try:
-            study = optuna.load_study(study_name=sweep.study, storage=st)
+            study = None if st is None else optuna.load_study(study_name=sweep.study, storage=st)
         except KeyError:
-            raise FileNotFoundError(f"no study {sweep.study!r} in {_safe(storage)}") from None
+            study = None
+        if study is None:
+            raise FileNotFoundError(f"no study {sweep.study!r} in {_safe(storage)}")
     fp = sweep.fingerprint()
     have = study.user_attrs.get(STUDY_ATTR)
     if have is None and create:
         study.set_user_attr(STUDY_ATTR, {"fingerprint": fp, "sweep": sweep.cfg.model_dump(mode="json")})
-    elif have["fingerprint"] != fp:
+    elif have is None or have["fingerprint"] != fp:
         raise ConfigError(f"study {sweep.study!r} in {_safe(storage)} was made from a different sweep (space, "
                           f"objective, budget, overrides or base configs differ): set another study: name in "
                           f"{sweep.path} to start a new one")
@@ -526,7 +590,7 @@ def run_sweep(config: str | Path, storage: str | None = None, runs_dir: str | Pa
     sweep = load_sweep(config)  # everything is checked before a trial runs
     folder = sweep.folder(runs_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    storage = storage or default_storage(runs_dir)
+    storage = resolve_storage(storage, runs_dir)
     study = open_study(sweep, storage)
     study.sampler, study.pruner = _make_sampler(sweep), _make_pruner(sweep)
     target, waiting_said, errors = sweep.cfg.trials, False, 0
@@ -574,13 +638,14 @@ def write_results(study, sweep: Sweep, folder: Path, quiet: bool = False) -> Pat
 
     trials = study.get_trials(deepcopy=False)
     keys = list(sweep.cfg.space)
-    cols = ["trial", "state", "objective", "rms_gap_m", "in_band", "collision_rate", "lost_rate", *keys,
+    shown = ("track_err_median_m", "left_behind_rate", "in_band", "collision_rate", "lost_rate")
+    cols = ["trial", "state", "objective", *shown, *keys,
             "best_step", "retry_of", "host", "run_dir"]
     rows = []
     for t in trials:
         m = t.user_attrs.get("metrics", {})
         rows.append({"trial": t.number, "state": t.state.name.lower(), "objective": t.value,
-                     **{k: m.get(k) for k in ("rms_gap_m", "in_band", "collision_rate", "lost_rate")},
+                     **{k: m.get(k) for k in shown},
                      **{k: t.params.get(k) for k in keys}, "best_step": t.user_attrs.get("best_step"),
                      "retry_of": t.system_attrs.get("failed_trial"), "host": t.user_attrs.get("host"),
                      "run_dir": t.user_attrs.get("run_dir")})
@@ -631,7 +696,7 @@ def write_best(config: str | Path, out: str | Path, storage: str | None = None, 
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     sweep = load_sweep(config)
-    study = open_study(sweep, storage or default_storage(runs_dir), create=False)
+    study = open_study(sweep, resolve_storage(storage, runs_dir), create=False)
     done = [t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE]
     if not done:
         raise RuntimeError(f"study {sweep.study!r} has no complete trial yet")

@@ -11,7 +11,7 @@ overrides:                   # training keys fixed for every trial
   eval: {interval_steps: 50000}
   checkpoint_interval_steps: 50000
 objective:
-  metric: score              # score (train's model-selection score) | rms_gap_m | in_band | dduty | energy_j
+  metric: score              # score (train's model-selection score) | track_err_median_m | in_beam_rms_m | in_band | dduty | energy_j
   seeds: null                # validation seeds per scenario (null: the training config's eval.seeds)
 sampler: {kind: tpe, startup_trials: 6}
 pruner: {kind: median, startup_trials: 4, warmup_steps: 100000}

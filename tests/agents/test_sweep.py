@@ -82,15 +82,16 @@ def test_cli_names_the_bad_key(tmp_path, capsys):
 def test_objective_carries_model_selections_penalties():
     from sonarfollow.agents.train import score
 
-    clean = {"rms_gap_m": 0.05, "in_band": 0.6, "collision_rate": 0.0, "lost_rate": 0.4, "dduty": 0.05, "energy_j": 40.0}
+    clean = {"in_beam_rms_m": 0.05, "track_err_median_m": 0.07, "in_band": 0.6, "collision_rate": 0.0, "lost_rate": 0.4, "dduty": 0.05, "energy_j": 40.0}
     crash = {**clean, "collision_rate": 0.2, "lost_rate": 0.5}
     assert sw.objective_value(crash, "score") == score(crash) == pytest.approx(0.6 - 0.05 - 0.5 - 2 * 0.2)
     assert sw.objective_value(clean, "in_band") == pytest.approx(0.6 - 0.4)
-    assert sw.objective_value(clean, "rms_gap_m") == pytest.approx(-0.05 - 0.4)
-    never_seen = {**clean, "rms_gap_m": float("nan"), "lost_rate": 1.0}  # no step in the beam
-    assert sw.objective_value(never_seen, "rms_gap_m") == pytest.approx(-5.0 - 1.0)
+    assert sw.objective_value(clean, "in_beam_rms_m") == pytest.approx(-0.05 - 0.4)
+    assert sw.objective_value(clean, "track_err_median_m") == pytest.approx(-0.07 - 0.4)
+    never_seen = {**clean, "in_beam_rms_m": float("nan"), "lost_rate": 1.0}  # no step in the beam
+    assert sw.objective_value(never_seen, "in_beam_rms_m") == pytest.approx(-5.0 - 1.0)
     # a crash costs the same under every metric: 2 per collision rate, 1 per lost rate
-    for metric in ("rms_gap_m", "in_band", "dduty", "energy_j"):
+    for metric in ("track_err_median_m", "in_beam_rms_m", "in_band", "dduty", "energy_j"):
         cost = sw.objective_value(clean, metric) - sw.objective_value(crash, metric)
         assert cost == pytest.approx(2.0 * 0.2 + 0.1), metric
 
@@ -241,5 +242,6 @@ def test_best_of_a_missing_study_and_a_bad_storage_are_errors(tmp_path):
     path = write_sweep(tmp_path, name="none")
     with pytest.raises(FileNotFoundError, match="no study 'none'"):
         sw.write_best(path, tmp_path / "best.yaml", runs_dir=tmp_path)
+    assert not (tmp_path / "sweeps.db").exists()  # looking for it created no storage
     with pytest.raises(RuntimeError, match="cannot open the study storage postgresql://u:\\*\\*\\*@127.0.0.1:1/x"):
         sw.run_sweep(path, storage="postgresql://u:secret@127.0.0.1:1/x", runs_dir=tmp_path / "runs")
