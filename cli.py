@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import traceback
 
@@ -94,10 +95,16 @@ def _int8_check(args) -> int:
     return main(args.model, args.perturbations, args.seeds, args.workers, args.out, args.env_config, args.qat)
 
 
+def _fidelity(args) -> int:
+    from sonarfollow.agents.fidelity import main
+
+    return main(args.model, args.seeds, args.firmware, args.workers, args.out, args.env_config, args.qat)
+
+
 def _ship(args) -> int:
     from sonarfollow.export.ship import ship
 
-    model, moved = ship(args.run)
+    model, moved = ship(args.run, allow_unfinished=args.allow_unfinished)
     print(f"shipped {model} (and firmware/sonarfollow/src/generated/sf_policy_data.h)")
     if moved:
         print(f"moved the previous policy's report to {moved}; `make run ARGS=--from-shipped` evaluates this one "
@@ -148,6 +155,66 @@ def _count(text: str) -> int:
     return n
 
 
+TRUST_HELP = ("load a model file that needs unpickling (a foreign SB3 zip or VecNormalize pickle): runs code from "
+              "the file; only for files you trust")
+UNFINISHED_HELP = ("use a model of a run folder whose training did not finish (its meta.json status: running, "
+                   "killed?, failed, interrupted)")
+
+
+def _model_flags(parser: argparse.ArgumentParser, unfinished: bool = True) -> None:
+    """The flags of a command that loads a model file (and, with ``unfinished``, may be given
+    one in a run folder)."""
+    parser.add_argument("--trust-model", action="store_true", help=TRUST_HELP)
+    if unfinished:
+        parser.add_argument("--allow-unfinished", action="store_true", help=UNFINISHED_HELP)
+
+
+def _agent_model(spec: str | None) -> str | None:
+    """The model path in an agent spec (``evaluate --agent``), if it names one."""
+    if spec is None or spec in ("s-path", "oracle", "firmware", "ppo", "default", "int8", "int8-qat", "int8-ptq"):
+        return None
+    if spec.startswith(("s-path:", "firmware:")):
+        return None
+    if spec.startswith("int8"):
+        return spec.partition(":")[2] or None
+    return spec
+
+
+def model_paths(args: argparse.Namespace) -> list[str]:
+    """The model paths (files or run folders) a parsed command line names (not ship's run:
+    ``ship`` checks it itself, called from anywhere)."""
+    cmd = args.command
+    if cmd in ("evaluate", "sensitivity"):
+        paths = [_agent_model(args.agent)]
+    elif cmd in ("export", "int8-check", "fidelity", "replay"):
+        paths = [args.model]
+    elif cmd == "teacher":
+        paths = [args.init]
+    elif cmd == "compare":  # NAME=RUN[,RUN...]; a malformed one is compare's to report
+        from sonarfollow.agents.compare import AGENTS
+
+        paths = [r for g in args.groups if "=" in g for r in g.partition("=")[2].split(",")
+                 if r and r not in AGENTS and not r.startswith("s-path:")]
+    else:
+        paths = []
+    return [p for p in paths if p]
+
+
+def check_models(args: argparse.Namespace) -> None:
+    """Before a command runs: ``--trust-model`` passed on to the loader (through the environment,
+    so that worker processes see it too), and every model it names refused if its run folder's
+    training did not finish (unless ``--allow-unfinished``)."""
+    from sonarfollow.runstate import require_finished
+
+    if getattr(args, "trust_model", False):  # the loader (export/actor.py) reads it here and in every worker
+        from sonarfollow.export.actor import TRUST_MODEL_ENV
+
+        os.environ[TRUST_MODEL_ENV] = "1"
+    if hasattr(args, "allow_unfinished"):
+        for path in model_paths(args):
+            require_finished(path, args.allow_unfinished)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sonarfollow", description=__doc__)
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
@@ -176,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default=None, help="results folder (default results/<agent>)")
     e.add_argument("--robustness", action="store_true",
                    help="run the suite in seeded randomised worlds (configs/env/randomized.yaml, seeds 3,000,000+)")
+    _model_flags(e)
     e.set_defaults(func=_evaluate)
 
     t = sub.add_parser("train", help="train PPO; writes a run folder under runs/")
@@ -184,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=_count, default=None, help="override total_timesteps")
     t.add_argument("--seeds", default=None, help="train one run per seed (e.g. 0,1,2) and table them (mean, min, max)")
     t.add_argument("--runs-dir", default="runs")
+    _model_flags(t, unfinished=False)  # --resume loads the run's checkpoint
     t.set_defaults(func=_train)
 
     x = sub.add_parser("export", help="quantise the policy to int8 C arrays (or --format onnx)")
@@ -194,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--qat", choices=("on", "off"), default=None,
                    help="quantisation-aware fine-tuning through the integer arithmetic (default: "
                         "sonarfollow.export.qat.DEFAULT_QAT)")
+    _model_flags(x)
     x.set_defaults(func=_export)
 
     r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")
@@ -202,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--from-shipped", action="store_true", help="skip training: start from the shipped policy")
     r.add_argument("--stage", default=None, help="run only this stage (baseline, train, evaluate, export, int8, firmware, loop)")
     r.add_argument("--out", default=None, help="run folder (default runs/run__<config>[__quick])")
+    _model_flags(r, unfinished=False)  # the shipped policy (--from-shipped) or the models it trains
     r.set_defaults(func=_run)
 
     u = sub.add_parser("tune-s-path", help="tune the S-path baseline's free parameters on validation seeds")
@@ -216,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     c.add_argument("--out", default=None, help="write the results as JSON here")
     c.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (e.g. another observation)")
+    _model_flags(c)
     c.set_defaults(func=_compare)
 
     k = sub.add_parser("int8-check", help="int8 against float, next to how much a perturbation far below one int8 "
@@ -227,7 +299,20 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--out", default=None, help="write the results as JSON here")
     k.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
     k.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
+    _model_flags(k)
     k.set_defaults(func=_int8_check)
+
+    f = sub.add_parser("fidelity", help="int8 (and the firmware) against float, paired on 900 validation episodes per "
+                                        "world: PASS or what fails (exit 1)")
+    f.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy and its header)")
+    f.add_argument("--seeds", type=int, default=100, help="validation seeds per scenario (default 100: 900 episodes)")
+    f.add_argument("--firmware", action="store_true", help="also the firmware in the loop (simavr; the shipped policy)")
+    f.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    f.add_argument("--out", default=None, help="write the results as JSON here")
+    f.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
+    f.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
+    _model_flags(f)
+    f.set_defaults(func=_fidelity)
 
     v = sub.add_parser("sensitivity", help="the suite with one randomised range at a time: which uncertain "
                                            "parameter costs an agent what (validation seeds)")
@@ -243,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default=None, help="write the results as JSON here")
     v.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (its configured "
                                                       "world is the reference row)")
+    _model_flags(v)
     v.set_defaults(func=_sensitivity)
 
     h = sub.add_parser("teacher", help="privileged teacher (reads the simulator's truth), control and DAgger student "
@@ -256,17 +342,20 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--config", default=None, help="training YAML: its world, PPO and BC settings (default ppo.yaml)")
     h.add_argument("--out", default="runs/teacher", help="output folder (default runs/teacher)")
     h.add_argument("--workers", type=int, default=None, help="evaluation processes (default: one per core)")
+    _model_flags(h)
     h.set_defaults(func=_teacher)
 
     s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
     s.add_argument("run", help="training run folder")
+    _model_flags(s)
     s.set_defaults(func=_ship)
 
     w = sub.add_parser("sweep", help="search training/env config keys on Optuna; workers may share a study")
     w.add_argument("--config", required=True, help="sweep YAML (configs/sweep/*.yaml)")
     w.add_argument("--storage", default=None,
-                   help="Optuna RDB URL shared by the workers, e.g. postgresql://user@host/db "
-                        "(default sqlite:///<runs-dir>/sweeps.db)")
+                   help="Optuna RDB URL shared by the workers, e.g. postgresql://user@host/db (psycopg2; "
+                        "the password from PGPASSWORD or ~/.pgpass, kept off the command line); default "
+                        "$SONARFOLLOW_SWEEP_STORAGE, else sqlite:///<runs-dir>/sweeps.db")
     w.add_argument("--runs-dir", default="runs", help="where the sweep folder sweep__<study>/ goes")
     w.add_argument("--best", default=None, metavar="YAML",
                    help="run no trial: write the best trial's config as a training YAML (and the results)")
@@ -287,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--model", default=None, help="or a trained model (.zip or run folder), quantised now")
     y.add_argument("--env-config", default=None, help="with --model: the env config it was exported with")
     y.add_argument("--plot", default=None, help="plot file (default: the log's name with .png)")
+    _model_flags(y)
     y.set_defaults(func=_replay)
     return p
 
@@ -307,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
     the command that continues, when the job left one); ``--debug`` adds the traceback."""
     args = build_parser().parse_args(argv)
     try:
+        check_models(args)
         return args.func(args)
     except KeyboardInterrupt as exc:  # the job's message, if any, says how to continue
         if args.debug:

@@ -6,7 +6,8 @@ evaluation on the suite's scenarios with validation seeds and best-model keeping
 checkpoints) and the run folder ``runs/{env}__{config}__{seed}__{time}/``::
 
     config.yaml        the training config as run (plus the env config it resolved to)
-    meta.json          commit, seed, timings, steps done, the kept model's step and score
+    meta.json          status (running / finished / failed / interrupted: ``sonarfollow.runstate``),
+                       commit, seed, timings, steps done, the kept model's step and score
     tb/                TensorBoard logs
     checkpoints/       latest.zip + state.json, written atomically every interval
     candidates/        the periodic evaluation's best few (``eval.finalists``), re-run at the end
@@ -27,18 +28,19 @@ import sys
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Callable, Literal, Optional
+from typing import Any, Callable, Literal, Optional, get_args
 
 import numpy as np
 import yaml
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, StrictInt, field_validator, model_validator
 from tqdm import tqdm
 
 from sonarfollow.agents.children import EnvInChild
-from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy
+from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy, load_model
 from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table,
                                          run_suite, summarise, write_results)
 from sonarfollow.envs import ENV_ID
+from sonarfollow import runstate
 from sonarfollow.jsonio import read_json, write_json
 from sonarfollow.config import CONFIG_DIR, StrictModel, config_path, deep_merge, migrate, read_yaml, strip_version, validate
 from sonarfollow.envs.config import EnvConfig, dump_env_config, env_config_from_saved, load_env_config
@@ -46,10 +48,61 @@ from sonarfollow.envs.config import EnvConfig, dump_env_config, env_config_from_
 DEFAULT_TRAIN_CONFIG = CONFIG_DIR / "train" / "ppo.yaml"
 
 
-class PolicyConfig(StrictModel):
-    actor: tuple[int, ...]
-    critic: tuple[int, ...]
-    log_std_init: float
+MAX_STEPS = 1_000_000_000
+"""The bound on every step count of a training config (a billion steps: days on this machine)."""
+
+
+def _scalar_kinds(annotation) -> set:
+    """The scalar types (bool, int, float) a field's annotation takes, ``Optional`` unwrapped."""
+    return {a for a in (get_args(annotation) or (annotation,)) if a in (bool, int, float)}
+
+
+class _TrainModel(StrictModel):
+    """A section of the training config, as strict as the env config's and stricter: no NaN or
+    infinity in any float, and no coercion at all — ``n_epochs: "4"``, ``n_envs: 2.0``,
+    ``seed: true`` or ``enabled: "yes"`` are refused with the key named, not read as 4, 2,
+    1 or True (an int is taken where a float is due: ``gamma: 1``). Lists are taken for tuples
+    (YAML has no tuples, and a saved config dumps them as lists), their elements as strict as
+    the rest. The shared :class:`~sonarfollow.config.StrictModel` (the env config's) is unchanged."""
+
+    model_config = ConfigDict(strict=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_coercion(cls, v, info):
+        """Pydantic's strict mode refuses these too; this says what was given and what to write."""
+        kinds = _scalar_kinds(cls.model_fields[info.field_name].annotation)
+        if not kinds or v is None:
+            return v
+        if isinstance(v, str) and kinds & {int, float}:
+            try:
+                float(v)
+            except ValueError:
+                return v  # not a number at all: pydantic's own message
+            hint = ("YAML 1.1 reads 3e-5 as text: write 3.0e-5" if "e" in v.lower() and "." not in v
+                    else "write it unquoted")
+            raise ValueError(f"a number, not the text {v!r} ({hint})")
+        if bool in kinds:
+            if not isinstance(v, bool):
+                raise ValueError(f"true or false, not {v!r}")
+        elif isinstance(v, bool):
+            raise ValueError(f"{'a number' if float in kinds else 'a whole number'}, not the boolean {str(v).lower()}")
+        elif float not in kinds and isinstance(v, float):
+            hint = f" (write {int(v)})" if v.is_integer() else ""
+            raise ValueError(f"a whole number, not {v!r}{hint}")
+        return v
+
+
+def _widths() -> Any:
+    return Field(strict=False)  # a YAML list for the tuple; the widths themselves strict ints
+
+
+class PolicyConfig(_TrainModel):
+    actor: tuple[StrictInt, ...] = _widths()
+    critic: tuple[StrictInt, ...] = _widths()
+    log_std_init: float = Field(ge=-5.0, le=1.0)
+    """The actor's initial log standard deviation (the actions are duties in [-1, 1]: a standard
+    deviation from 0.007 to 2.7)."""
     asymmetric: bool = False
     """The critic also sees privileged simulator state (``agents/asymmetric.py``); the actor,
     the only part exported, sees just the robot's inputs."""
@@ -59,47 +112,48 @@ class PolicyConfig(StrictModel):
         if len(self.actor) > MAX_HIDDEN_LAYERS or any(not 1 <= w <= MAX_WIDTH for w in self.actor):
             raise ValueError(f"actor {list(self.actor)}: the int8 export takes at most {MAX_HIDDEN_LAYERS} "
                              f"hidden layers of 1..{MAX_WIDTH} units")
-        if not self.critic or any(w < 1 for w in self.critic):
-            raise ValueError("critic needs at least one hidden layer of positive width")
+        if not self.critic or len(self.critic) > 8 or any(not 1 <= w <= 4096 for w in self.critic):
+            raise ValueError(f"critic {list(self.critic)}: needs 1..8 hidden layers of 1..4096 units")
         return self
 
 
-class PPOParams(StrictModel):
-    learning_rate: float = Field(gt=0)
-    learning_rate_final: Optional[float] = Field(default=None, gt=0)
+class PPOParams(_TrainModel):
+    learning_rate: float = Field(gt=0, le=1)
+    learning_rate_final: Optional[float] = Field(default=None, gt=0, le=1)
     """Anneal the learning rate linearly from ``learning_rate`` at the first step to this at
     ``total_timesteps`` (SB3's ``LinearSchedule``; a resumed run continues on the same line).
     None: constant."""
-    n_steps: int = Field(ge=8)
-    batch_size: int = Field(ge=8)
-    n_epochs: int = Field(ge=1)
+    n_steps: int = Field(ge=8, le=1_000_000)
+    batch_size: int = Field(ge=8, le=1_000_000)
+    """At most ``n_steps · n_envs`` (one rollout)."""
+    n_epochs: int = Field(ge=1, le=100)
     gamma: float = Field(gt=0, le=1)
     gae_lambda: float = Field(gt=0, le=1)
-    clip_range: float = Field(gt=0)
-    ent_coef: float = Field(ge=0)
-    vf_coef: float = Field(ge=0)
-    max_grad_norm: float = Field(gt=0)
-    target_kl: Optional[float] = Field(default=None, gt=0)
+    clip_range: float = Field(gt=0, le=1)
+    ent_coef: float = Field(ge=0, le=1)
+    vf_coef: float = Field(ge=0, le=10)
+    max_grad_norm: float = Field(gt=0, le=100)
+    target_kl: Optional[float] = Field(default=None, gt=0, le=1)
     """Stop an update's epochs early once the approximate KL to the old policy passes this."""
 
 
-class BCConfig(StrictModel):
+class BCConfig(_TrainModel):
     enabled: bool
     episodes: int = Field(ge=1, le=100)  # the bounds keep every round's and seed's rollouts apart (BC_SEED_BASE)
-    epochs: int = Field(ge=1)
-    learning_rate: float = Field(gt=0)
+    epochs: int = Field(ge=1, le=10_000)
+    learning_rate: float = Field(gt=0, le=1)
     dagger_iterations: int = Field(ge=0, le=9)
     """Rounds of DAgger: the student drives, the S-path controller (fed the same observations)
     labels, the data grows and the student is refit — against compounding errors."""
-    critic_warmup_steps: int = Field(ge=0)
+    critic_warmup_steps: int = Field(ge=0, le=MAX_STEPS)
     """PPO steps with the cloned actor frozen, so the critic learns its values first."""
 
 
-class EvalConfig(StrictModel):
-    interval_steps: int = Field(ge=1)
+class EvalConfig(_TrainModel):
+    interval_steps: int = Field(ge=1, le=MAX_STEPS)
     seeds: int = Field(ge=1, le=50)
-    final_seeds: int = Field(ge=1)
-    finalists: int = Field(default=1, ge=1)
+    final_seeds: int = Field(ge=1, le=1000)
+    finalists: int = Field(default=1, ge=1, le=32)
     """The periodic evaluation's best this many models are kept and, at the end, run again on
     ``finalist_seeds`` fresh validation seeds per scenario in the nominal world and randomised;
     the best of them by the mean :func:`score` of the two is the kept model (1: the periodic
@@ -107,9 +161,9 @@ class EvalConfig(StrictModel):
     finalist_seeds: int = Field(default=20, ge=1, le=50)
 
 
-class TrainConfig(StrictModel):
+class TrainConfig(_TrainModel):
     seed: int = Field(ge=0, lt=400)  # keeps every training seed (envs, behaviour cloning) < 900,000
-    total_timesteps: int = Field(ge=1)
+    total_timesteps: int = Field(ge=1, le=MAX_STEPS)
     n_envs: int = Field(ge=1, le=64)
     vec_env: Literal["subproc", "batched"] = "batched"
     """How the n_envs are stepped: ``batched`` (``agents/vec_env.py``: all in this process, no
@@ -119,7 +173,7 @@ class TrainConfig(StrictModel):
     env_overrides: dict = {}
     """A partial env config applied over ``env_config`` for training only (the robustness suite
     and validation keep theirs), e.g. ``randomization: {nominal_prob: 0.25}``."""
-    nominal_ramp_steps: int = Field(default=0, ge=0)
+    nominal_ramp_steps: int = Field(default=0, ge=0, le=MAX_STEPS)
     """A curriculum over the randomisation (0: off): the share of training episodes run in the
     nominal world falls linearly from 1 at step 0 to the env's ``randomization.nominal_prob`` at
     this step, and stays there (:func:`nominal_share`); nothing over a world without randomisation."""
@@ -127,7 +181,14 @@ class TrainConfig(StrictModel):
     ppo: PPOParams
     behaviour_cloning: BCConfig
     eval: EvalConfig
-    checkpoint_interval_steps: int = Field(ge=1)
+    checkpoint_interval_steps: int = Field(ge=1, le=MAX_STEPS)
+
+    @model_validator(mode="after")
+    def _one_rollout_holds_a_batch(self) -> "TrainConfig":
+        if self.ppo.batch_size > self.ppo.n_steps * self.n_envs:
+            raise ValueError(f"ppo.batch_size {self.ppo.batch_size} is more than one rollout holds "
+                             f"(ppo.n_steps {self.ppo.n_steps} x n_envs {self.n_envs} = {self.ppo.n_steps * self.n_envs})")
+        return self
 
 
 TRAIN_SCHEMA_VERSION = 2
@@ -274,8 +335,10 @@ def score(summary: dict) -> float:
 
 
 def rms_or_worst(summary: dict) -> float:
-    """The RMS gap error, or 5 m where it is undefined (the leader never in the beam)."""
-    return summary["rms_gap_m"] if math.isfinite(summary["rms_gap_m"]) else 5.0
+    """The in-beam RMS gap error, or 5 m where it is undefined (the leader never in the beam).
+    The selection score keeps it (evaluation v2 left model selection as it was); the tables
+    show the tracking error over every step instead (``agents/evaluate.py``)."""
+    return summary["in_beam_rms_m"] if math.isfinite(summary["in_beam_rms_m"]) else 5.0
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------
@@ -336,7 +399,12 @@ def behaviour_clone(model, obs: np.ndarray, act: np.ndarray, cfg: BCConfig, seed
 
 
 # -- callbacks -------------------------------------------------------------------------------------
-def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, total: int, on_eval=None):
+def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, total: int, on_eval=None,
+                   on_checkpoint: Callable[[int, float], None] | None = None,
+                   train_seconds: Callable[[], float] | None = None):
+    """``train_seconds()``: the run's PPO time so far, every part of it (saved with each
+    checkpoint's state: what a resume from it starts from); ``on_checkpoint(step, seconds)``:
+    called after each checkpoint is written (train updates the run's meta.json)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from sonarfollow.agents.ppo import PolicyAgent
@@ -386,10 +454,12 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             s = summarise(eps, bootstrap=0)
             sc = score(s)
             self.logger.record("eval/score", sc)
-            self.logger.record("eval/rms_gap_m", s["rms_gap_m"])
+            self.logger.record("eval/in_beam_rms_m", s["in_beam_rms_m"])
+            self.logger.record("eval/track_err_median_m", s["track_err_median_m"])
+            self.logger.record("eval/left_behind_rate", s["left_behind_rate"])
             self.logger.record("eval/collision_rate", s["collision_rate"])
             self.logger.record("eval/lost_rate", s["lost_rate"])
-            state.setdefault("curve", []).append([self.num_timesteps, sc, s["rms_gap_m"]])
+            state.setdefault("curve", []).append([self.num_timesteps, sc, s["in_beam_rms_m"]])
             if cfg.eval.finalists > 1:  # a new best is always one
                 _keep_candidate(self.model, run_dir, state, cfg.eval.finalists, self.num_timesteps, sc)
             if sc > state.get("best_score", -math.inf):
@@ -399,7 +469,7 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
                     _atomic_copy(_candidate(run_dir, self.num_timesteps), run_dir / "best_model.zip")
                 else:
                     _atomic_save(self.model, run_dir / "best_model.zip")
-            self.bar.set_postfix(score=f"{sc:.3f}", best=f"{state['best_score']:.3f}", rms=f"{s['rms_gap_m']:.3f}")
+            self.bar.set_postfix(score=f"{sc:.3f}", best=f"{state['best_score']:.3f}", track=f"{s['track_err_median_m']:.3f}")
             if on_eval is not None:  # may raise (a sweep's pruning): it propagates out of train()
                 on_eval(self.num_timesteps, sc)
 
@@ -408,8 +478,12 @@ def _make_callback(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: d
             ck.mkdir(exist_ok=True)
             _atomic_save(self.model, ck / "latest.zip")
             state.update(num_timesteps=self.num_timesteps, next_eval=self.next_eval, next_ckpt=self.next_ckpt)
+            if train_seconds is not None:
+                state["train_seconds"] = train_seconds()
             write_json(ck / "state.json", state)
             _prune_candidates(run_dir, state)  # only now: a resume from this state finds its files
+            if on_checkpoint is not None:
+                on_checkpoint(self.num_timesteps, state.get("train_seconds", 0.0))
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -474,16 +548,18 @@ def _prune_candidates(run_dir: Path, state: dict) -> None:
             p.unlink()
 
 
-WORLD_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate")
+WORLD_METRICS = ("track_err_median_m", "left_behind_rate", "in_band", "collision_rate", "lost_rate")
 WORLDS = ("nominal", "randomised")
 
 
 def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int, workers: int | None = None,
-                 progress: bool = True, desc: str = "", agent_kw: dict | None = None) -> dict:
+                 progress: bool = True, desc: str = "", agent_kw: dict | None = None,
+                 episodes: dict | None = None) -> dict:
     """The selection :func:`score` and :data:`WORLD_METRICS` of an agent on ``seeds`` per scenario
     from ``seed_base``, in the nominal world (``env_cfg``'s randomisation off) and fully
     randomised (``robust_config``), and ``both``: the mean of the two — by which training's
-    finalists are chosen and ``sonarfollow compare`` tables configs."""
+    finalists are chosen and ``sonarfollow compare`` tables configs. ``episodes``: filled with
+    each world's episodes (for paired comparisons)."""
     from sonarfollow.envs.robustness import nominal_config
 
     nominal = nominal_config(env_cfg)
@@ -491,6 +567,8 @@ def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int
     for world in WORLDS:
         eps = run_suite(agent_spec, nominal, seeds, workers, agent_kw, progress=progress, desc=f"{desc} {world}".strip(),
                         robustness=world == "randomised", seed_base=seed_base)
+        if episodes is not None:
+            episodes[world] = eps
         s = summarise(eps, bootstrap=0)
         out[world] = {"score": score(s), **{k: s[k] for k in WORLD_METRICS}}
     out["both"] = {k: (out["nominal"][k] + out["randomised"][k]) / 2 for k in out["nominal"]}
@@ -534,14 +612,14 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
           configs: tuple[TrainConfig, EnvConfig] | None = None) -> Path:
     """``on_eval(step, score)`` is called after each periodic evaluation (its best model saved).
     ``configs``: the training and env configs already loaded (``config`` then only names the
-    run), so that files edited while a multi-seed job runs do not reach its later seeds."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    run), so that files edited while a multi-seed job runs do not reach its later seeds.
 
-    from sonarfollow.envs.sonar_follow import SonarFollowEnv
-
+    The run's ``meta.json`` says what it is (:mod:`sonarfollow.runstate`): ``running`` from the
+    start (or a resume) with this process's pid and host, updated at every checkpoint with the
+    steps and ``train_seconds`` so far; ``finished`` once its models and meta are complete
+    (before the report); ``failed`` (with the error) or ``interrupted`` (Ctrl-C) when training
+    raises. ``train_seconds`` is the PPO time of every part up to the model's step: a resume
+    starts from the last checkpoint's."""
     t_start = time.time()
     state: dict = {}
     if resume is not None:
@@ -551,14 +629,24 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         saved = yaml.safe_load((run_dir / "config.yaml").read_text())
         cfg = train_config_from_saved(saved["train"], str(run_dir / "config.yaml") + " (train)")
         env_cfg = env_config_from_saved(saved["env"], str(run_dir / "config.yaml") + " (env)")
+        run_state = runstate.read_state(run_dir)
+        if run_state.alive:
+            raise runstate.RunStateError(f"{run_dir} is being trained (status: {run_state.describe()}): "
+                                         "not resuming a run under way")
         if not (run_dir / "checkpoints" / "latest.zip").is_file():
-            raise FileNotFoundError(f"{run_dir} has no checkpoint to resume from")
+            how = run_state.status + (f", {run_state.detail}" if run_state.detail else "")
+            raise runstate.RunStateError(f"{run_dir} never reached a checkpoint (status: {how}): nothing to resume "
+                                         "from; train it afresh")
         for p in clean_partial_writes(run_dir):
             print(f"removed {p}, left by an interrupted save", file=sys.stderr)
         # killed between writing the model and its state: the model knows its step count
         state_path = run_dir / "checkpoints" / "state.json"
         state = _read_json(state_path) if state_path.is_file() else {}
         meta = _read_json(run_dir / "meta.json")
+        if run_state.status == runstate.RUNNING:  # on another host: cannot tell
+            print(f"warning: {run_dir} says {run_state.describe()}; resuming it here", file=sys.stderr)
+        runstate.set_status(run_dir, meta, runstate.RUNNING, resumed=datetime.now().strftime("%Y%m%d-%H%M%S"),
+                            resumes=state.get("resumes", 0) + 1)
     else:
         cfg, env_cfg = configs or load_configs(config, overrides)  # validated before anything is built
         stem = Path(config or DEFAULT_TRAIN_CONFIG).stem
@@ -567,7 +655,47 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         (run_dir / "config.yaml").write_text(yaml.safe_dump(
             {"train": dump_train_config(cfg), "env": dump_env_config(env_cfg)}, sort_keys=False))
         meta = {"commit": _git_commit(), "seed": cfg.seed, "started": stamp, "train_seconds": 0.0}
-        write_json(run_dir / "meta.json", meta)
+        runstate.set_status(run_dir, meta, runstate.RUNNING)
+    try:
+        model = _train_run(run_dir, cfg, env_cfg, state, meta, resume is not None, on_eval)
+        finalists = choose_finalist(run_dir, cfg, env_cfg, state, workers)
+        meta.update(steps=model.num_timesteps, curve=state.get("curve", []),
+                    wall_seconds_last_session=time.time() - t_start, selection="periodic",
+                    periodic_best_score=state.get("best_score"),
+                    best_score=state.get("best_score"), best_step=state.get("best_step"))
+        if finalists is not None:  # the fresh score: the better one to compare seeds by
+            meta.update(selection="finalists", finalists=finalists, best_step=finalists["chosen_step"],
+                        best_score=finalists["score"])
+        runstate.set_status(run_dir, meta, runstate.FINISHED)
+    except KeyboardInterrupt:
+        _stopped(run_dir, meta, runstate.INTERRUPTED)
+        raise
+    except BaseException as exc:  # noqa: BLE001 — recorded, then raised as it was
+        _stopped(run_dir, meta, runstate.FAILED, error=runstate.error_line(exc))
+        raise
+    if final_eval:
+        report(run_dir, env_cfg, cfg.eval.final_seeds, workers)
+    return run_dir
+
+
+def _stopped(run_dir: Path, meta: dict, status: str, **fields) -> None:
+    """Record how the run stopped; a failure to write it must not hide the error that stopped it."""
+    try:
+        runstate.set_status(run_dir, meta, status, **fields)
+    except Exception as exc:  # noqa: BLE001
+        print(f"warning: could not record status {status} in {run_dir / 'meta.json'}: {exc}", file=sys.stderr)
+
+
+def _train_run(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, meta: dict, resuming: bool,
+               on_eval=None):
+    """Build (or load) the model and its envs and run PPO to ``total_timesteps``; the final and,
+    when no evaluation kept one, the best model saved. Returns the model."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
@@ -588,9 +716,9 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
                             vec_env_cls=vec_cls, vec_env_kwargs=vec_kw, wrapper_class=wrapper)
     cb = None
     try:
-        if resume is not None:
-            model = PPO.load(run_dir / "checkpoints" / "latest.zip", env=venv, device="cpu",
-                             tensorboard_log=str(run_dir / "tb"))
+        if resuming:
+            model = load_model(run_dir / "checkpoints" / "latest.zip", env=venv,  # nothing unpickled
+                               tensorboard_log=str(run_dir / "tb"))
             state["resumes"] = state.get("resumes", 0) + 1
         else:
             p = cfg.ppo
@@ -622,11 +750,24 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         if ramps(cfg, env_cfg):  # before learn() resets the envs: their first episodes are drawn with it
             venv.env_method("set_nominal_prob", nominal_share(cfg, env_cfg, model.num_timesteps))
         remaining = cfg.total_timesteps - model.num_timesteps
-        cb = _make_callback(run_dir, cfg, env_cfg, state, cfg.total_timesteps, on_eval)
+        # the PPO time of every part up to the model's step: a resume adds its own to what the
+        # checkpoint it starts from recorded (a killed part's time up to that checkpoint counts,
+        # its time after it does not: the steps it made then are made again)
+        before = _resumed_train_seconds(state, meta) if resuming else 0.0
         t0 = time.time()
+
+        def train_seconds() -> float:
+            return before + (time.time() - t0)
+
+        def checkpointed(step: int, seconds: float) -> None:
+            runstate.set_status(run_dir, meta, runstate.RUNNING, steps=step, checkpoint_step=step,
+                                train_seconds=seconds)
+
+        cb = _make_callback(run_dir, cfg, env_cfg, state, cfg.total_timesteps, on_eval, on_checkpoint=checkpointed,
+                            train_seconds=train_seconds)
         if remaining > 0:
             model.learn(remaining, callback=cb, reset_num_timesteps=False, tb_log_name="ppo")
-        meta["train_seconds"] = meta.get("train_seconds", 0.0) + (time.time() - t0)
+        meta["train_seconds"] = train_seconds()
         _atomic_save(model, run_dir / "final_model.zip")
         if not (run_dir / "best_model.zip").exists():
             _atomic_save(model, run_dir / "best_model.zip")
@@ -639,17 +780,16 @@ def train(config: str | Path | None = None, resume: str | Path | None = None, ru
         if cb is not None and hasattr(cb, "bar"):
             cb.bar.close()  # SB3 calls _on_training_end only when learn() returns
         venv.close()
-    finalists = choose_finalist(run_dir, cfg, env_cfg, state, workers)
-    meta.update(steps=model.num_timesteps, curve=state.get("curve", []),
-                wall_seconds_last_session=time.time() - t_start, selection="periodic", periodic_best_score=state.get("best_score"),
-                best_score=state.get("best_score"), best_step=state.get("best_step"))
-    if finalists is not None:  # the fresh score: the better one to compare seeds by
-        meta.update(selection="finalists", finalists=finalists, best_step=finalists["chosen_step"],
-                    best_score=finalists["score"])
-    write_json(run_dir / "meta.json", meta)
-    if final_eval:
-        report(run_dir, env_cfg, cfg.eval.final_seeds, workers)
-    return run_dir
+    return model
+
+
+def _resumed_train_seconds(state: dict, meta: dict) -> float:
+    """The PPO time up to the checkpoint a resume starts from: as its ``state.json`` records it
+    (meta.json's when the state predates the record: a run of an older sonarfollow)."""
+    for v in (state.get("train_seconds"), meta.get("train_seconds")):
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0:
+            return float(v)
+    return 0.0
 
 
 def report(run_dir: Path, env_cfg: EnvConfig, seeds: int, workers: int | None = None) -> dict:
@@ -684,6 +824,7 @@ def train_seeds(config: str | Path | None, seeds: list[int], runs_dir: str | Pat
     seed and the mean, min and max of every metric — a claim about training holds for fresh runs."""
     from sonarfollow.agents.evaluate import multi_seed_table
 
+    stem = Path(config or DEFAULT_TRAIN_CONFIG).stem
     # every config read and validated once, before the first run starts: edits of the files while
     # the job runs do not reach its later seeds
     configs = [load_configs(config, deep_merge(overrides or {}, {"seed": seed})) for seed in seeds]
@@ -692,8 +833,48 @@ def train_seeds(config: str | Path | None, seeds: list[int], runs_dir: str | Pat
     text = ("## PPO on the full suite, every seed\n\n" + multi_seed_table({k: v["ppo"] for k, v in finals.items()})
             + "\n\n## S-path on the same episodes\n\n"
             + comparison_table({"s-path": next(iter(finals.values()))["s-path"]}) + "\n")
-    out = Path(runs_dir) / f"seeds__{Path(config or DEFAULT_TRAIN_CONFIG).stem}__{'-'.join(map(str, seeds))}.md"
-    out.write_text(text + "\nruns:\n" + "".join(f"* {r}\n" for r in runs))
+    out = _write_new(Path(runs_dir), f"seeds__{stem}__{'-'.join(map(str, seeds))}__{run_suffix(runs[0], stem, seeds[0])}",
+                     text + "\nruns:\n" + "".join(f"* {r}\n" for r in runs))
     print(text)
     print(f"multi-seed table: {out}")
     return runs
+
+
+def run_suffix(run_dir: Path, stem: str, seed: int) -> str:
+    """What makes a run folder's name unique: its time stamp and ``__k`` (``20250101-073915__2``)."""
+    prefix = f"{ENV_ID}__{stem}__{seed}__"
+    return run_dir.name[len(prefix):] if run_dir.name.startswith(prefix) else run_dir.name
+
+
+def _write_new(folder: Path, stem: str, text: str, ext: str = ".md") -> Path:
+    """Write ``folder/stem.md`` (or ``stem__2.md``, ...) only as a new file, never over another
+    job's, even one started in the same second: a hard link of a complete temporary file (it
+    fails on an existing name, and the file appears whole or not at all), or where the
+    filesystem has no hard links an exclusive create (``open(..., "x")``)."""
+    import uuid
+
+    folder.mkdir(parents=True, exist_ok=True)
+    names = (folder / (f"{stem}{ext}" if k == 1 else f"{stem}__{k}{ext}") for k in range(1, 1000))
+    tmp = folder / f".{stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
+    tmp.write_text(text)
+    try:
+        for path in names:
+            try:
+                os.link(tmp, path)
+                return path
+            except FileExistsError:
+                continue
+            except OSError:  # no hard links here (some network or FUSE filesystems)
+                break
+        else:
+            raise FileExistsError(f"{folder}: 999 files named {stem}[__k]{ext} exist already")
+    finally:
+        tmp.unlink(missing_ok=True)
+    for path in [path, *names]:  # from the name the link failed on
+        try:
+            with open(path, "x") as fh:
+                fh.write(text)
+            return path
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{folder}: 999 files named {stem}[__k]{ext} exist already")

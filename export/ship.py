@@ -15,9 +15,10 @@ from sonarfollow.export.actor import DEFAULT_MODEL, resolve_model
 from sonarfollow.export.cgen import HEADER_NAME
 from sonarfollow.export.export import ExportError, build_c_export, write_atomic
 from sonarfollow.jsonio import dumps, read_json
+from sonarfollow.runstate import require_finished
 
 
-def ship(run_dir: str | Path) -> tuple[Path, Path | None]:
+def ship(run_dir: str | Path, allow_unfinished: bool = False) -> tuple[Path, Path | None]:
     """Make a training run's best model the shipped default: copy it with a record of how it
     was made (config, commit, seed, training time, suite metrics) and re-export the firmware's
     header from it. Returns the shipped model's path and where the old report went (or None).
@@ -29,12 +30,17 @@ def ship(run_dir: str | Path) -> tuple[Path, Path | None]:
     run still writing them (a training under way) is refused. The shipped report (``report/``
     beside the model: the evaluations made for the policy shipped before, which nothing
     regenerates in place) is moved aside to ``report.before-<its model's sha256[:8]>/``, not
-    left to describe a policy that is no longer the one shipped."""
+    left to describe a policy that is no longer the one shipped.
+
+    A run whose training did not finish (its ``meta.json`` status: running, killed?, failed,
+    interrupted; ``sonarfollow.runstate``) is refused unless ``allow_unfinished``: its
+    ``best_model.zip`` may be the step-0 model or a periodic best its finalists never confirmed."""
     run = Path(run_dir)
     model = resolve_model(run)
     for need in ("meta.json", "config.yaml"):  # everything read before anything is replaced
         if not (run / need).is_file():
             raise FileNotFoundError(f"{run}: not a training run folder (no {need})")
+    require_finished(run, allow_unfinished)
     meta = read_json(run / "meta.json")
     final = meta.get("final")  # the run's own report: under the pipeline's stage names, as below
     if final is not None:

@@ -3,6 +3,8 @@ traceback, never a broken process pool, never an ``Exception ignored`` — and t
 evaluation says what the serial one says."""
 
 import json
+import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -49,6 +51,17 @@ def bad(tmp_path_factory):
     (run / "checkpoints" / "latest.zip").write_bytes(b"")
     (run / "checkpoints" / "state.json").write_text('{"num_timesteps": 64,\n')  # cut off mid-write
     (run / "meta.json").write_text(json.dumps({"commit": "x"}))
+    # a run killed before its end: a model all the same, its meta.json still says running (the
+    # model unreadable: the refusal comes before any load, and were it not there, ship could not
+    # export it over the shipped policy)
+    unfinished = d / "unfinished_run"
+    unfinished.mkdir()
+    (unfinished / "config.yaml").write_text((run / "config.yaml").read_text())
+    (unfinished / "best_model.zip").write_bytes(b"not a zip")
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    (unfinished / "meta.json").write_text(json.dumps({"commit": "x", "seed": 0, "status": "running", "pid": gone.pid,
+                                                      "pid_start": "1", "host": socket.gethostname()}))
     return d
 
 
@@ -98,6 +111,19 @@ CASES = {
     "compare missing env config": (["compare", "a={d}/history2.zip", "--env-config", "{d}/nope.yaml"],
                                    "configuration file not found"),
 }
+UNFINISHED = "{d}/unfinished_run is not finished (status: killed?, pid "
+for name, args in {  # every command that takes a model refuses one of an unfinished run, naming it
+    "evaluate": ["evaluate", "--agent", "{d}/unfinished_run"],
+    "evaluate int8": ["evaluate", "--agent", "int8:{d}/unfinished_run/best_model.zip"],
+    "export": ["export", "--model", "{d}/unfinished_run/best_model.zip", "--out", "{d}/out"],
+    "int8-check": ["int8-check", "--model", "{d}/unfinished_run"],
+    "compare": ["compare", "a={d}/history2.zip", "b={d}/history2.zip,{d}/unfinished_run"],
+    "sensitivity": ["sensitivity", "--agent", "{d}/unfinished_run"],
+    "replay": ["replay", "{d}/nope.csv", "--model", "{d}/unfinished_run"],
+    "teacher": ["teacher", "--init", "{d}/unfinished_run", "--out", "{d}/t"],
+    "ship": ["ship", "{d}/unfinished_run"],
+}.items():
+    CASES[f"{name} unfinished run"] = (args, UNFINISHED)
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -107,7 +133,9 @@ def test_bad_input_is_one_line_and_exit_2(bad, case):
     lines = shown_lines(res.stderr)
     assert res.returncode == 2, res.stderr
     assert len(lines) == 1, res.stderr
-    assert lines[0].startswith(f"sonarfollow {args[0]}: error: ") and expected in lines[0], lines[0]
+    assert lines[0].startswith(f"sonarfollow {args[0]}: error: ") and expected.format(d=bad) in lines[0], lines[0]
+    if expected == UNFINISHED:
+        assert lines[0].endswith("pass --allow-unfinished to use it anyway"), lines[0]
     assert "Traceback" not in res.stderr and "Exception ignored" not in res.stderr
     assert "terminated abruptly" not in res.stderr
 
@@ -146,3 +174,52 @@ def test_a_pool_worker_error_is_the_serial_exception(tmp_path):
         with pytest.raises(ModelError) as parallel:
             pool.submit(ev._worker_episode, ("cruise", 0)).result()
     assert str(parallel.value) == str(serial.value)
+
+
+# (tiny budgets: were a bad value taken, the training would be short, not a 3 M-step run)
+TINY_TRAIN = {"total_timesteps": 256, "n_envs": 1, "checkpoint_interval_steps": 256, "nominal_ramp_steps": 0,
+              "ppo": {"n_steps": 64, "batch_size": 64, "n_epochs": 1}, "behaviour_cloning": {"enabled": False},
+              "eval": {"interval_steps": 256, "seeds": 1, "final_seeds": 1, "finalists": 1}}
+
+
+@pytest.mark.parametrize("bad_value, key, says", [
+    ({"ppo": {"n_epochs": "4"}}, "ppo.n_epochs", "a number, not the text '4'"),
+    ({"behaviour_cloning": {"enabled": "yes"}}, "behaviour_cloning.enabled", "true or false, not 'yes'"),
+    ({"seed": True}, "seed", "a whole number, not the boolean true"),
+    ({"n_envs": 2.0}, "n_envs", "a whole number, not 2.0"),
+    ({"ppo": {"learning_rate": float("inf")}}, "ppo.learning_rate", "finite number"),
+    ({"ppo": {"gae_lambda": 1.5}}, "ppo.gae_lambda", "less than or equal to 1"),
+], ids=lambda v: next(iter(v)) if isinstance(v, dict) else None)
+def test_a_training_config_of_the_wrong_type_is_refused_before_any_run_folder(tmp_path, bad_value, key, says):
+    from sonarfollow.config import deep_merge
+
+    conf = tmp_path / "bad.yaml"
+    conf.write_text(yaml.safe_dump(deep_merge(TINY_TRAIN, bad_value)))
+    res = sonarfollow("train", "--config", str(conf), "--runs-dir", str(tmp_path / "runs"), cwd=tmp_path)
+    lines = shown_lines(res.stderr)
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert lines[0].startswith(f"sonarfollow train: error: invalid configuration {conf}: {key}: "), lines[0]
+    assert says in lines[0], lines[0]
+    assert not (tmp_path / "runs").exists()
+
+
+MODEL_COMMANDS = {  # every command that loads a model file, with what it needs to parse
+    "evaluate": [], "train": [], "export": ["--out", "x"], "run": [], "compare": ["a=b"], "int8-check": [],
+    "sensitivity": [], "teacher": [], "ship": ["RUN"], "replay": ["log.csv"], "fidelity": [],
+}
+
+
+@pytest.mark.parametrize("command", MODEL_COMMANDS)
+def test_every_command_that_loads_a_model_takes_trust_model(command, monkeypatch):
+    from sonarfollow import cli
+    from sonarfollow.export.actor import TRUST_MODEL_ENV
+
+    monkeypatch.setenv(TRUST_MODEL_ENV, "")  # restored (unset) after the test, whatever check_models sets
+    monkeypatch.delenv(TRUST_MODEL_ENV)
+    args = cli.build_parser().parse_args([command, *MODEL_COMMANDS[command]])
+    assert args.trust_model is False
+    args = cli.build_parser().parse_args([command, *MODEL_COMMANDS[command], "--trust-model"])
+    cli.check_models(args)
+    assert args.trust_model is True and os.environ[TRUST_MODEL_ENV] == "1"  # seen by worker processes too
+    takes_unfinished = command not in ("train", "run")  # train --resume is the way to finish one
+    assert hasattr(args, "allow_unfinished") == takes_unfinished

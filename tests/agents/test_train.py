@@ -325,3 +325,110 @@ def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
     assert logged[-1] == pytest.approx(0.25, abs=0.2)
     nominal = tr.load_configs(overrides={"env_config": None, "nominal_ramp_steps": 1024})
     assert not tr.ramps(*nominal) and tr.nominal_share(*nominal, 0) == 0.25  # nothing to phase in
+
+
+# -- two jobs at once: nothing of one overwrites the other's ------------------------------------------
+def test_two_multi_seed_jobs_started_in_the_same_second_keep_both_tables(tmp_path, monkeypatch):
+    """Two ``train --seeds 0`` of one config started together: their run folders are
+    ``…073915`` and ``…073915__2``, and so are their tables (each written only as a new file)."""
+    from sonarfollow.agents import evaluate as ev
+
+    def same_second(config=None, runs_dir="runs", configs=None, **kw):
+        run = tr.new_run_dir(tmp_path, f"{tr.ENV_ID}__mine__{configs[0].seed}__20250101-073915")
+        tr.write_json(run / "meta.json", {"final": {"ppo": {"job": str(run)}, "s-path": {}}})
+        return run
+
+    monkeypatch.setattr(tr, "train", same_second)
+    monkeypatch.setattr(ev, "multi_seed_table", lambda by_seed: json.dumps(by_seed))
+    monkeypatch.setattr(tr, "comparison_table", lambda rows: "")
+    conf = tmp_path / "mine.yaml"
+    conf.write_text("total_timesteps: 1024\n")
+    first = tr.train_seeds(str(conf), [0], tmp_path)
+    second = tr.train_seeds(str(conf), [0], tmp_path)
+    assert [first[0].name, second[0].name] == [f"SonarFollow-v0__mine__0__20250101-073915{s}" for s in ("", "__2")]
+    tables = sorted(p.name for p in tmp_path.glob("seeds__*"))
+    assert tables == ["seeds__mine__0__20250101-073915.md", "seeds__mine__0__20250101-073915__2.md"]
+    for run, table in zip((first[0], second[0]), tables):
+        assert f"* {run}\n" in (tmp_path / table).read_text() and str(run) in (tmp_path / table).read_text()
+
+
+def test_a_table_is_written_only_as_a_new_file(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    a = tr._write_new(tmp_path, "seeds__x__0", "first\n")
+    b = tr._write_new(tmp_path, "seeds__x__0", "second\n")
+    assert (a.name, b.name) == ("seeds__x__0.md", "seeds__x__0__2.md")
+    assert a.read_text() == "first\n" and b.read_text() == "second\n"
+    with ThreadPoolExecutor(8) as pool:  # at once: every one its own file, complete
+        paths = list(pool.map(lambda i: tr._write_new(tmp_path, "same", f"job {i}\n"), range(16)))
+    assert len(set(paths)) == 16 and sorted(p.read_text() for p in paths) == sorted(f"job {i}\n" for i in range(16))
+    assert not list(tmp_path.glob(".*"))  # no temporary file left
+
+
+def test_run_folders_made_at_once_are_all_distinct(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(8) as pool:
+        dirs = list(pool.map(lambda _: tr.new_run_dir(tmp_path / "runs", "SonarFollow-v0__ppo__0__20250101-073915"),
+                             range(16)))
+    assert len(set(dirs)) == 16 and all(d.is_dir() for d in dirs)
+    assert tr.run_suffix(dirs[0], "ppo", 0).startswith("20250101-073915")
+
+
+# -- the training config: strict ------------------------------------------------------------------
+@pytest.mark.parametrize("overrides, key, says", [
+    ({"ppo": {"n_epochs": "4"}}, "ppo.n_epochs", "not the text '4'"),
+    ({"ppo": {"learning_rate": "3e-5"}}, "ppo.learning_rate", "write 3.0e-5"),
+    ({"behaviour_cloning": {"enabled": "yes"}}, "behaviour_cloning.enabled", "true or false, not 'yes'"),
+    ({"policy": {"asymmetric": 1}}, "policy.asymmetric", "true or false, not 1"),
+    ({"seed": True}, "seed", "a whole number, not the boolean true"),
+    ({"ppo": {"gamma": True}}, "ppo.gamma", "a number, not the boolean true"),
+    ({"n_envs": 2.0}, "n_envs", "a whole number, not 2.0 (write 2)"),
+    ({"eval": {"seeds": 1.5}}, "eval.seeds", "a whole number, not 1.5"),
+    ({"policy": {"actor": [16, 16.0]}}, "policy.actor.1", "valid integer"),
+    ({"policy": {"actor": "16"}}, "policy.actor", "valid tuple"),
+    ({"ppo": {"learning_rate": float("inf")}}, "ppo.learning_rate", "finite number"),
+    ({"ppo": {"clip_range": float("nan")}}, "ppo.clip_range", "finite number"),
+    ({"ppo": {"learning_rate": 2.0}}, "ppo.learning_rate", "less than or equal to 1"),
+    ({"ppo": {"n_epochs": 1000}}, "ppo.n_epochs", "less than or equal to 100"),
+    ({"ppo": {"max_grad_norm": 1e6}}, "ppo.max_grad_norm", "less than or equal to 100"),
+    ({"total_timesteps": 10**12}, "total_timesteps", "less than or equal to 1000000000"),
+    ({"policy": {"log_std_init": 3.0}}, "policy.log_std_init", "less than or equal to 1"),
+    ({"policy": {"critic": [0]}}, "policy", "critic [0]"),
+    ({"eval": {"finalists": 0}}, "eval.finalists", "greater than or equal to 1"),
+    ({"env_config": 3}, "env_config", "valid string"),
+    ({"ppo": {"batch_size": 8192}}, "ppo.batch_size 8192", "more than one rollout holds"),
+])
+def test_the_training_config_takes_no_coercion_and_no_value_out_of_range(tmp_path, overrides, key, says):
+    with pytest.raises(ConfigError) as exc:  # (over tiny budgets: were it taken, the training would be short)
+        tr.train(overrides=tr.deep_merge(TINY, overrides), runs_dir=tmp_path / "runs", final_eval=False)
+    assert key in str(exc.value) and says in str(exc.value), str(exc.value)
+    assert not (tmp_path / "runs").exists()  # refused before any run folder
+
+
+def test_what_train_wrote_reloads_from_its_run_folder():
+    """A saved config: tuples dumped as lists, a float written as an int (``gamma: 1``) by hand
+    or by an older sonarfollow, an ``int`` where a float is due — all as they were."""
+    cfg = tr.load_train_config(overrides={"ppo": {"gamma": 1, "ent_coef": 0}, "policy": {"log_std_init": -1}})
+    saved = yaml.safe_load(yaml.safe_dump(tr.dump_train_config(cfg)))
+    assert saved["policy"]["actor"] == [16, 16] and saved["ppo"]["gamma"] == 1
+    assert tr.train_config_from_saved(saved, "saved") == cfg
+    v1 = {k: v for k, v in saved.items() if k != "schema_version"}
+    v1["policy"] = {k: v for k, v in v1["policy"].items() if k != "asymmetric"}
+    v1["ppo"] = {k: v for k, v in v1["ppo"].items() if k != "target_kl"}
+    assert tr.train_config_from_saved(v1, "v1").policy.actor == (16, 16)
+
+
+def test_the_env_configs_strictness_is_unchanged():
+    """Only the training config's sections are strict: the shared StrictModel (the env
+    config's) still refuses unknown keys and takes what it took."""
+    from sonarfollow.config import StrictModel
+    from sonarfollow.envs.config import load_env_config
+
+    assert StrictModel.model_config["strict"] is False and StrictModel.model_config["extra"] == "forbid"
+    assert issubclass(tr.TrainConfig, tr._TrainModel) and tr._TrainModel.model_config["strict"] is True
+    assert load_env_config(overrides={"episode": {"duration_s": 2}}).episode.duration_s == 2.0
+    sections = {f.annotation for f in tr.TrainConfig.model_fields.values() if isinstance(f.annotation, type)
+                and issubclass(f.annotation, tr.StrictModel)}
+    assert sections == {tr.PolicyConfig, tr.PPOParams, tr.BCConfig, tr.EvalConfig}
+    assert all(issubclass(s, tr._TrainModel) for s in sections)
