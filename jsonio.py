@@ -29,8 +29,12 @@ NULLS: dict[str, float] = {
     "reacquire_median_s_ci": math.inf,
     "reacquire_p90_s_ci": math.inf,
     "reacquire_s": math.inf,  # an episode's losses, the last one perhaps never reacquired
-    "rms_gap_m": math.nan,  # no step with the leader in the beam
+    "in_beam_rms_m": math.nan,  # no step with the leader in the beam
+    "in_beam_rms_m_ci": math.nan,
+    "rms_gap_m": math.nan,  # its name before evaluation v2 (files written then)
     "rms_gap_m_ci": math.nan,
+    "track_err_median_m": math.nan,  # a summary of no episode (a scenario with none trackable)
+    "track_err_mean_m": math.nan,
     "curve": math.nan,  # training's [step, score, RMS gap error] per evaluation
 }
 """Keys whose value (or list elements) may be non-finite: what their ``null`` stands for."""

@@ -4,7 +4,12 @@ Every run's kept model is evaluated in the nominal world and in seeded randomise
 validation seeds apart from the suite, the robustness suite and those that chose the kept model
 during training (``COMPARE_SEED_BASE``); per config, the mean, min and max over its
 runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics behind it, in each
-world and averaged over the two (``both``: what training's finalists are chosen by)."""
+world and averaged over the two (``both``: what training's finalists are chosen by).
+
+Every group's runs meet the same episodes, so each group of one run (a model, or an agent such
+as ``s-path``) is also compared with the first such group episode by episode
+(:func:`sonarfollow.agents.paired.paired`: the paired intervals of the tracking-error ratio and
+of the failure-rate differences, exact McNemar tests), per world (``paired`` in the JSON)."""
 
 from __future__ import annotations
 
@@ -16,46 +21,72 @@ from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.jsonio import check_output_file, write_json
 
 KEYS = ("score", *WORLD_METRICS)
+AGENTS = ("s-path", "oracle", "ppo", "default")
+"""Agent specs taken as a group's run besides paths (``s-path:CONFIG`` too)."""
 
 
-def parse_groups(specs: list[str]) -> dict[str, list[Path]]:
+def parse_groups(specs: list[str]) -> dict[str, list[Path | str]]:
     """``NAME=RUN[,RUN...]`` (each a run folder or model .zip) into {name: runs}."""
     groups: dict[str, list[Path]] = {}
     for spec in specs:
         name, sep, runs = spec.partition("=")
         if not sep or not name or not runs:
             raise ConfigError(f"compare: {spec!r} is not NAME=RUN[,RUN...]")
+        if name == "paired":
+            raise ConfigError("compare: 'paired' names the paired comparisons in the results: call the group otherwise")
         for r in runs.split(","):
+            if r in AGENTS or r.startswith("s-path:"):
+                groups.setdefault(name, []).append(r)
+                continue
             if not Path(r).exists():
                 raise ConfigError(f"compare: {name}: no run or model at {r}")
             groups.setdefault(name, []).append(Path(r))
     return groups
 
 
-def compare(groups: dict[str, list[Path]], seeds: int = 20, workers: int | None = None,
+def compare(groups: dict[str, list[Path | str]], seeds: int = 20, workers: int | None = None,
             progress: bool = True, env_config: str | None = None) -> dict:
     """{name: {run: {world: metrics}}} on the validation seeds (``seeds`` per scenario), in the
     env config's world (``env_config``: a partial YAML over the default; its randomisation off),
-    fully randomised, and both (:func:`~sonarfollow.agents.train.score_worlds`)."""
+    fully randomised, and both (:func:`~sonarfollow.agents.train.score_worlds`); and ``paired``:
+    {"A vs B": {world: paired result}} for the groups of one run, each against the first."""
+    from sonarfollow.agents.paired import paired
+
     check_seeds("compare", seeds)
     env_cfg = load_env_config(env_config)
     out: dict = {}
+    singles: dict[str, dict] = {}
     for name, runs in groups.items():
         for run in runs:
-            out.setdefault(name, {})[str(run)] = score_worlds(str(run), env_cfg, seeds, SEED_BASE, workers,
-                                                              progress, desc=f"{name} {run.name}")
+            eps: dict = {}
+            out.setdefault(name, {})[str(run)] = score_worlds(str(run), env_cfg, seeds, SEED_BASE, workers, progress,
+                                                              desc=f"{name} {Path(str(run)).name}", episodes=eps)
+            if len(runs) == 1:
+                singles[name] = eps
+    names = list(singles)
+    pairs = {f"{a} vs {names[0]}": {w: paired(singles[a][w], singles[names[0]][w]) for w in WORLDS}
+             for a in names[1:]}
+    if pairs:
+        out["paired"] = pairs
     return out
 
 
 def table(results: dict) -> str:
+    from sonarfollow.agents.paired import paired_table
+
     lines = ["| config | world | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
     for name, runs in results.items():
+        if name == "paired":
+            continue
         for world in (*WORLDS, "both"):
             cells = []
             for k in KEYS:
                 v = [r[world][k] for r in runs.values()]
                 cells.append(f"{sum(v) / len(v):.3f} ({min(v):.3f}–{max(v):.3f})")
             lines.append(f"| {name} ({len(runs)}) | {world} | " + " | ".join(cells) + " |")
+    for world in WORLDS if "paired" in results else ():
+        rows = {name: r[world] for name, r in results["paired"].items()}
+        lines += ["", f"Paired, {world} world (the same episodes):", "", paired_table(rows)]
     return "\n".join(lines)
 
 

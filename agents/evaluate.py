@@ -1,15 +1,21 @@
 """The fixed evaluation suite: every leader scenario × N held-out seeds, and its metrics.
 
-Metric definitions (also in the README):
+Metric definitions (also in the README), the headline first:
 
-* ``rms_gap_m`` — root mean square of (gap − d_safe) over the steps where the leader is in
-  the beam (some sonar ray reaches it, noise-free geometry), pooled over episodes.
+* ``track_err_median_m``, ``track_err_mean_m`` — the *tracking error*: per episode, the RMS of
+  (true gap − d_safe) over **every** control step (leader in the beam or not); across episodes
+  their median and their mean. A per-episode figure, summarised by its median, is steady: one
+  episode whose gap ran away cannot carry the whole suite, as it carries a pooled RMS.
+* ``left_behind_rate`` — fraction of episodes in which the true gap exceeds d_safe +
+  ``LEFT_BEHIND_M`` (1.5 m) for ``LOST_AFTER_S`` (2 s) on end: the user-visible failure, "it
+  is no longer following" (whatever the sensors say).
+* ``lost_rate`` — shown as *echo lost*: fraction of episodes in which the leader, once echoed,
+  gives no echo for ``LOST_AFTER_S`` on end — or never echoes at all (a follower that never
+  acquires the leader has lost it from the start). "Echoed": some module's reading is an echo
+  off the leader (what the sensors returned, ``info["leader_visible"]``). It counts echo
+  contact, not tracking: an agent that ignores the sonars may lose the echo and stay behind.
 * ``in_band`` — fraction of all steps with |gap − d_safe| ≤ 5 cm.
 * ``collision_rate`` — fraction of episodes that end in a contact.
-* ``lost_rate`` — fraction of episodes in which the leader, once echoed, gives no echo for
-  ``LOST_AFTER_S`` (2 s) on end — or never echoes at all (a follower that never acquires the
-  leader has lost it from the start, not kept it). "Echoed": some module's reading is an echo
-  off the leader (what the sensors returned, ``info["leader_visible"]``).
 * ``echo_frac`` — fraction of all steps in which the leader is echoed.
 * ``reacquire_median_s``, ``reacquire_p90_s`` — over every loss (a run of at least
   ``LOSS_MIN_PERIODS`` periods without an echo off the leader, after it was first echoed), the
@@ -17,6 +23,17 @@ Metric definitions (also in the README):
   reacquired (∞).
 * ``dduty`` — mean over steps of ½(|Δduty_L| + |Δduty_R|).
 * ``energy_j`` — electrical energy drawn by both motors per episode, mean [J].
+* ``in_beam_rms_m`` (``metrics.json`` only, out of every table) — RMS of (gap − d_safe) over
+  the steps where the leader is in the beam (some sonar ray reaches it, noise-free geometry),
+  pooled over episodes. It rewards losing the leader (the steps away from it do not count), so
+  it is no headline; training's model-selection score still reads it (``train.score``).
+
+Scenarios come first: :func:`summarise_by_scenario` gives one summary per scenario, then
+``overall``, the **mean over scenarios** of the per-scenario figures (each scenario weighs the
+same; its interval from a bootstrap stratified by scenario), ``overall_trackable``, the same over
+the scenarios an agent can do (``envs.scenarios.TRACKABLE``: the oracle keeps its band < 50 % of
+the time in the others, which test the search, not the tracking), and ``pooled``, every episode
+as one sample (what training's selection score reads).
 
 Every summary carries a 95 % bootstrap interval per metric (episodes resampled with
 replacement, ``BOOTSTRAP_RESAMPLES`` times, seeded): two agents whose intervals overlap are not
@@ -58,7 +75,8 @@ EVAL_SEED_BASE = 1_000_000
 VALIDATION_SEED_BASE = 2_000_000
 """Validation seeds, per scenario: + 0..49 the periodic evaluation during training, + 50..99 its
 finalists' (:func:`sonarfollow.agents.train.choose_finalist`), + 100..199 ``sonarfollow compare``,
-+ 200..299 ``sonarfollow int8-check``, + 300..399 ``sonarfollow sensitivity``."""
++ 200..299 ``sonarfollow int8-check``, + 300..399 ``sonarfollow sensitivity``, + 400..599 ``sonarfollow
+fidelity`` (``agents/fidelity.py``), + 900..904 the test that the flagged scenarios are the oracle's failures."""
 FINALIST_SEED_BASE = VALIDATION_SEED_BASE + 50
 COMPARE_SEED_BASE = VALIDATION_SEED_BASE + 100
 FLOOR_SEED_BASE = VALIDATION_SEED_BASE + 200
@@ -66,14 +84,25 @@ SENSITIVITY_SEED_BASE = VALIDATION_SEED_BASE + 300
 DEFAULT_SEEDS = 20
 """Seeds per scenario of the final suite (9 scenarios: 180 episodes)."""
 LOST_AFTER_S = 2.0
+LEFT_BEHIND_M = 1.5
+"""An episode is *left behind* when its true gap exceeds d_safe + this for ``LOST_AFTER_S`` on end."""
 LOSS_MIN_PERIODS = 3
 """A run of missing leader echoes this long (0.18 s) is a loss; shorter is a dropout."""
 BOOTSTRAP_RESAMPLES = 1000
-METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "echo_frac", "reacquire_median_s",
-           "reacquire_p90_s", "dduty", "energy_j")
-HEADERS = {"rms_gap_m": "RMS gap err [m]", "in_band": "in ±5 cm", "collision_rate": "collisions",
-           "lost_rate": "target lost", "echo_frac": "echoed", "reacquire_median_s": "reacquire p50 [s]",
-           "reacquire_p90_s": "reacquire p90 [s]", "dduty": "mean |Δduty|", "energy_j": "energy [J]"}
+METRICS = ("track_err_median_m", "track_err_mean_m", "left_behind_rate", "lost_rate", "in_band", "collision_rate",
+           "echo_frac", "reacquire_median_s", "reacquire_p90_s", "dduty", "energy_j", "in_beam_rms_m")
+"""Every summary metric (each with its ``_ci``)."""
+TABLE_METRICS = METRICS[:-1]
+"""The columns of every table: the in-beam RMS stays in ``metrics.json`` only."""
+RATES = ("left_behind_rate", "lost_rate", "in_band", "collision_rate", "echo_frac")
+"""Fractions, shown in %."""
+HEADERS = {"track_err_median_m": "track err p50 [m]", "track_err_mean_m": "track err mean [m]",
+           "left_behind_rate": "left behind", "lost_rate": "echo lost", "in_band": "in ±5 cm",
+           "collision_rate": "collisions", "echo_frac": "echoed", "reacquire_median_s": "reacquire p50 [s]",
+           "reacquire_p90_s": "reacquire p90 [s]", "dduty": "mean |Δduty|", "energy_j": "energy [J]",
+           "in_beam_rms_m": "in-beam RMS [m]"}
+OVERALL = ("overall", "overall_trackable", "pooled")
+"""The rows of :func:`summarise_by_scenario` that are no scenario."""
 
 
 @dataclass
@@ -86,14 +115,24 @@ class Episode:
     reacquire_s: list = field(default_factory=list)
     """Per loss, the time to the next echo off the leader [s] (inf: not within the episode)."""
     sq_err: float = 0.0
+    """Sum of (gap − d_safe)² over the steps with the leader in the beam."""
+    sq_err_all: float = 0.0
+    """Sum of (gap − d_safe)² over every step."""
     in_band: int = 0
     collision: bool = False
     lost: bool = False
+    left_behind: bool = False
+    final_gap_m: float = math.nan
     dduty: float = 0.0
     energy_j: float = 0.0
     trace: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
     """What the agent reports of itself (the firmware: cycles per inference and step)."""
+
+    @property
+    def track_err_m(self) -> float:
+        """The episode's tracking error: RMS of (gap − d_safe) over every step."""
+        return math.sqrt(self.sq_err_all / self.steps) if self.steps else math.nan
 
 
 def check_seeds(command: str, seeds, most: int = 100) -> None:
@@ -110,17 +149,62 @@ def suite(env_cfg: EnvConfig, seeds_per_scenario: int, base: int = EVAL_SEED_BAS
             for i, sc in enumerate(env_cfg.episode.scenarios) for k in range(seeds_per_scenario)]
 
 
+class Recorder:
+    """An episode's metrics, accumulated step by step from the env's ``info`` and the action
+    applied: :func:`run_episode` feeds it, and so can a test with hand-made steps."""
+
+    TRACE = ("t", "gap", "visible", "echo", "fx", "fy", "lx", "ly", "dl", "dr")
+
+    def __init__(self, scenario: str, seed: int, cfg: EnvConfig):
+        self.ep = Episode(scenario, seed)
+        self.d_safe, self.band = cfg.reward.safety_distance_m, cfg.reward.band_m
+        self.period = cfg.timing.control_period_s
+        self.run_steps = int(round(LOST_AFTER_S / self.period))
+        self.seen, self.unseen_run, self.behind_run = False, 0, 0
+        self.prev = np.zeros(2)
+        self.trace: dict[str, list] = {k: [] for k in self.TRACE}
+
+    def step(self, info: dict, action) -> None:
+        ep, action = self.ep, np.asarray(action, dtype=np.float64)
+        gap, vis, in_beam = info["gap_m"], info["leader_visible"], info["leader_in_beam"]
+        err2 = (gap - self.d_safe) ** 2
+        ep.steps += 1
+        ep.sq_err_all += err2
+        if in_beam:
+            ep.in_range += 1
+            ep.sq_err += err2
+        ep.echoed += vis
+        if vis and self.seen and self.unseen_run >= LOSS_MIN_PERIODS:
+            ep.reacquire_s.append(self.unseen_run * self.period)
+        ep.in_band += abs(gap - self.d_safe) <= self.band
+        ep.collision |= info["collision"]
+        ep.dduty += 0.5 * float(np.abs(action - self.prev).sum())
+        ep.energy_j += info["energy_j"]
+        self.prev = action
+        self.seen |= vis
+        self.unseen_run = 0 if vis else self.unseen_run + 1
+        ep.lost |= self.seen and self.unseen_run >= self.run_steps
+        self.behind_run = self.behind_run + 1 if gap > self.d_safe + LEFT_BEHIND_M else 0
+        ep.left_behind |= self.behind_run >= self.run_steps
+        ep.final_gap_m = float(gap)
+        for k, v in zip(self.trace, (info["t_s"], gap, in_beam, vis, *info["follower_pose"][:2],
+                                     *info["leader_pose"][:2], *action)):
+            self.trace[k].append(float(v))
+
+    def finish(self) -> Episode:
+        ep = self.ep
+        ep.lost |= not self.seen  # never acquired
+        if self.seen and self.unseen_run >= LOSS_MIN_PERIODS:
+            ep.reacquire_s.append(math.inf)  # lost to the end
+        ep.trace = self.trace
+        return ep
+
+
 def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode:
-    cfg = env.cfg
-    d_safe, band = cfg.reward.safety_distance_m, cfg.reward.band_m
-    lost_steps = int(round(LOST_AFTER_S / cfg.timing.control_period_s))
     obs, info = env.reset(seed=seed, options={"scenario": scenario})
     agent.reset()
     observe = getattr(agent, "observe", None)  # agents that need more than the observation
-    ep = Episode(scenario, seed)
-    tr = {k: [] for k in ("t", "gap", "visible", "echo", "fx", "fy", "lx", "ly", "dl", "dr")}
-    seen, unseen_run, prev = False, 0, np.zeros(2)
-    period = cfg.timing.control_period_s
+    rec = Recorder(scenario, seed, env.cfg)
     done = False
     while not done:
         if observe is not None:
@@ -128,29 +212,8 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
         action = np.clip(np.asarray(agent.act(obs), dtype=np.float64), -1, 1)
         obs, _, term, trunc, info = env.step(action)
         done = term or trunc
-        gap, vis, in_beam = info["gap_m"], info["leader_visible"], info["leader_in_beam"]
-        ep.steps += 1
-        if in_beam:
-            ep.in_range += 1
-            ep.sq_err += (gap - d_safe) ** 2
-        ep.echoed += vis
-        if vis and seen and unseen_run >= LOSS_MIN_PERIODS:
-            ep.reacquire_s.append(unseen_run * period)
-        ep.in_band += abs(gap - d_safe) <= band
-        ep.collision |= info["collision"]
-        ep.dduty += 0.5 * float(np.abs(action - prev).sum())
-        ep.energy_j += info["energy_j"]
-        prev = action
-        seen |= vis
-        unseen_run = 0 if vis else unseen_run + 1
-        ep.lost |= seen and unseen_run >= lost_steps
-        for k, v in zip(tr, (info["t_s"], gap, in_beam, vis, *info["follower_pose"][:2], *info["leader_pose"][:2],
-                             *action)):
-            tr[k].append(float(v))
-    ep.lost |= not seen  # never acquired
-    if seen and unseen_run >= LOSS_MIN_PERIODS:
-        ep.reacquire_s.append(math.inf)  # lost to the end
-    ep.trace = tr
+        rec.step(info, action)
+    ep = rec.finish()
     end = getattr(agent, "end_episode", None)  # an agent with a process of its own (the firmware's harness)
     if end is not None:
         ep.extra = end()
@@ -158,9 +221,10 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
 
 
 def _columns(eps: list[Episode]) -> dict[str, np.ndarray]:
-    """Per-episode sums as arrays, so that resamples are index operations."""
+    """Per-episode values as arrays, so that resamples are index operations."""
     col = lambda f: np.array([f(e) for e in eps], dtype=float)  # noqa: E731
     return {"steps": col(lambda e: e.steps), "in_range": col(lambda e: e.in_range), "sq_err": col(lambda e: e.sq_err),
+            "track_err": col(lambda e: e.track_err_m), "left_behind": col(lambda e: e.left_behind),
             "in_band": col(lambda e: e.in_band), "collision": col(lambda e: e.collision), "lost": col(lambda e: e.lost),
             "echoed": col(lambda e: e.echoed), "dduty": col(lambda e: e.dduty), "energy_j": col(lambda e: e.energy_j)}
 
@@ -169,41 +233,95 @@ def _point(c: dict[str, np.ndarray], reacq: list[list[float]], idx: np.ndarray) 
     steps, in_range = c["steps"][idx].sum(), c["in_range"][idx].sum()
     times = [t for i in idx for t in reacq[i]]
     return {
-        "rms_gap_m": math.sqrt(c["sq_err"][idx].sum() / in_range) if in_range else math.nan,
+        "track_err_median_m": float(np.median(c["track_err"][idx])),
+        "track_err_mean_m": float(c["track_err"][idx].mean()),
+        "left_behind_rate": c["left_behind"][idx].mean(),
+        "lost_rate": c["lost"][idx].mean(),
         "in_band": c["in_band"][idx].sum() / steps,
         "collision_rate": c["collision"][idx].mean(),
-        "lost_rate": c["lost"][idx].mean(),
         "echo_frac": c["echoed"][idx].sum() / steps,
         "reacquire_median_s": float(np.percentile(times, 50, method="lower")) if times else 0.0,
         "reacquire_p90_s": float(np.percentile(times, 90, method="higher")) if times else 0.0,
         "dduty": c["dduty"][idx].sum() / steps,
         "energy_j": c["energy_j"][idx].mean(),
+        "in_beam_rms_m": math.sqrt(c["sq_err"][idx].sum() / in_range) if in_range else math.nan,
     }
 
 
-def summarise(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> dict[str, float]:
-    """Every metric over ``eps``, with ``<metric>_ci`` = (2.5 %, 97.5 %) of ``bootstrap``
-    resamples of the episodes (0: none)."""
+def _interval(vals: np.ndarray) -> tuple[float, float]:
+    """The 95 % percentile interval of bootstrap draws, by order statistics (no interpolation:
+    a bound may be ∞, a loss never reacquired); NaN draws (an undefined metric) left out."""
+    vals = vals[~np.isnan(vals)]
+    if not len(vals):
+        return (math.nan, math.nan)
+    return (float(np.percentile(vals, 2.5, method="lower")), float(np.percentile(vals, 97.5, method="higher")))
+
+
+def _summary(eps: list[Episode], bootstrap: int, seed: int) -> tuple[dict, np.ndarray | None]:
+    """The point summary of ``eps`` and its bootstrap draws (``bootstrap`` × ``METRICS``)."""
     c, reacq = _columns(eps), [e.reacquire_s for e in eps]
     out: dict = _point(c, reacq, np.arange(len(eps)))
     out["episodes"] = len(eps)
-    if bootstrap and len(eps) > 1:
-        rng = np.random.default_rng(seed)
-        draws = [_point(c, reacq, rng.integers(0, len(eps), len(eps))) for _ in range(bootstrap)]
+    if not bootstrap or len(eps) < 2:
+        return out, None
+    rng = np.random.default_rng(seed)
+    draws = [_point(c, reacq, rng.integers(0, len(eps), len(eps))) for _ in range(bootstrap)]
+    return out, np.array([[d[m] for m in METRICS] for d in draws], dtype=float)
+
+
+def _with_intervals(out: dict, draws: np.ndarray | None) -> dict:
+    if draws is not None:
+        for j, m in enumerate(METRICS):
+            out[f"{m}_ci"] = _interval(draws[:, j])
+    return out
+
+
+def summarise(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> dict[str, float]:
+    """Every metric over ``eps`` pooled as one sample, with ``<metric>_ci`` = (2.5 %, 97.5 %) of
+    ``bootstrap`` resamples of the episodes (0: none)."""
+    return _with_intervals(*_summary(eps, bootstrap, seed))
+
+
+def _mean_over(points: list[dict], draws: list[np.ndarray | None], n: int) -> dict:
+    """The mean over scenarios of their figures (NaN ones, undefined, left out), and its
+    interval from the scenarios' own draws (resampled within each: a stratified bootstrap)."""
+    with np.errstate(invalid="ignore"):
+        out: dict = {}
         for m in METRICS:
-            vals = np.array([d[m] for d in draws], dtype=float)
-            vals = vals[~np.isnan(vals)]
-            # order statistics (no interpolation: a bound may be ∞, a loss never reacquired)
-            out[f"{m}_ci"] = ((float(np.percentile(vals, 2.5, method="lower")),
-                               float(np.percentile(vals, 97.5, method="higher"))) if len(vals) else (math.nan, math.nan))
+            vals = np.array([p[m] for p in points], dtype=float)
+            out[m] = float(np.nanmean(vals)) if (~np.isnan(vals)).any() else math.nan
+        out["episodes"], out["scenarios"] = n, len(points)
+        if draws and all(d is not None for d in draws):
+            stacked = np.stack(draws)  # scenarios × bootstrap × metrics
+            with np.errstate(all="ignore"):
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN metric: NaN
+                    means = np.nanmean(stacked, axis=0)
+            out = _with_intervals(out, means)
     return out
 
 
 def summarise_by_scenario(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES) -> dict[str, dict[str, float]]:
-    out = {}
-    for sc in dict.fromkeys(e.scenario for e in eps):
-        out[sc] = summarise([e for e in eps if e.scenario == sc], bootstrap)
-    out["overall"] = summarise(eps, bootstrap)
+    """Per scenario first, then ``overall`` (the mean over scenarios, each weighing the same),
+    ``overall_trackable`` (over :data:`~sonarfollow.envs.scenarios.TRACKABLE` scenarios only,
+    when some others are here) and ``pooled`` (every episode as one sample)."""
+    from sonarfollow.envs.scenarios import TRACKABLE
+
+    out, draws = {}, {}
+    for i, sc in enumerate(dict.fromkeys(e.scenario for e in eps)):  # independent resamples per scenario
+        point, d = _summary([e for e in eps if e.scenario == sc], bootstrap, i)
+        out[sc] = _with_intervals(dict(point), d)
+        # a scenario of one episode resamples to itself
+        draws[sc] = d if d is not None or not bootstrap else np.tile([point[m] for m in METRICS], (bootstrap, 1))
+    scs = list(out)
+    out["overall"] = _mean_over([out[s] for s in scs], [draws[s] for s in scs], len(eps))
+    trackable = [s for s in scs if s in TRACKABLE]
+    if trackable and len(trackable) < len(scs):
+        out["overall_trackable"] = _mean_over([out[s] for s in trackable], [draws[s] for s in trackable],
+                                              sum(out[s]["episodes"] for s in trackable))
+    out["pooled"] = summarise(eps, bootstrap)
     return out
 
 
@@ -320,7 +438,9 @@ def run_suite(agent_spec: str, env_cfg: EnvConfig, seeds: int = DEFAULT_SEEDS, w
 def _fmt1(metric: str, v: float) -> str:
     if math.isinf(v):
         return "∞"
-    if metric in ("in_band", "collision_rate", "lost_rate", "echo_frac"):
+    if math.isnan(v):
+        return "–"
+    if metric in RATES:
         return f"{100 * v:.1f}"
     if metric == "energy_j":
         return f"{v:.1f}"
@@ -331,7 +451,7 @@ def _fmt1(metric: str, v: float) -> str:
 
 def _fmt(metric: str, v: float, ci=None) -> str:
     """A metric with its 95 % interval when there is one: ``0.131 [0.118, 0.145]``."""
-    unit = " %" if metric in ("in_band", "collision_rate", "lost_rate", "echo_frac") else ""
+    unit = " %" if metric in RATES else ""
     text = _fmt1(metric, v) + unit
     if ci is not None:
         text += f" [{_fmt1(metric, ci[0])}, {_fmt1(metric, ci[1])}]"
@@ -339,23 +459,36 @@ def _fmt(metric: str, v: float, ci=None) -> str:
 
 
 def _cells(row: dict) -> str:
-    return " | ".join(_fmt(m, row[m], row.get(f"{m}_ci")) for m in METRICS)
+    return " | ".join(_fmt(m, row[m], row.get(f"{m}_ci")) for m in TABLE_METRICS)
+
+
+def _head(first: str) -> list[str]:
+    return [f"| {first} | " + " | ".join(HEADERS[m] for m in TABLE_METRICS) + " |",
+            "|" + "---|" * (len(TABLE_METRICS) + 1)]
+
+
+ROW_NAMES = {"overall": "**overall** (mean over scenarios)", "overall_trackable": "**overall, trackable only**",
+             "pooled": "pooled (every episode)"}
 
 
 def markdown_table(by_scenario: dict[str, dict[str, float]]) -> str:
-    """Per-scenario table of one agent."""
-    head = "| scenario | " + " | ".join(HEADERS[m] for m in METRICS) + " |"
-    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    """Per-scenario table of one agent, then its overall rows; a scenario no agent can do
+    (:data:`~sonarfollow.envs.scenarios.TRACKABLE`) marked †, with a footnote saying why."""
+    from sonarfollow.envs.scenarios import REGISTRY, TRACKABLE
+
+    lines = _head("scenario")
+    flagged = [sc for sc in by_scenario if sc not in OVERALL and sc in REGISTRY and sc not in TRACKABLE]
     for sc, row in by_scenario.items():
-        name = f"**{sc}**" if sc == "overall" else sc
+        name = ROW_NAMES.get(sc, f"{sc} †" if sc in flagged else sc)
         lines.append(f"| {name} | {_cells(row)} |")
+    for sc in flagged:
+        lines.append(f"\n† {sc}: {REGISTRY[sc].purpose}")
     return "\n".join(lines)
 
 
 def comparison_table(summaries: dict[str, dict[str, float]]) -> str:
     """Overall metrics of several agents side by side (one row each)."""
-    head = "| agent | " + " | ".join(HEADERS[m] for m in METRICS) + " |"
-    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    lines = _head("agent")
     for name, row in summaries.items():
         lines.append(f"| {name} | {_cells(row)} |")
     return "\n".join(lines)
@@ -363,13 +496,12 @@ def comparison_table(summaries: dict[str, dict[str, float]]) -> str:
 
 def multi_seed_table(per_seed: dict[str, dict[str, float]], label: str = "PPO") -> str:
     """One row per training seed, then their mean, min and max per metric."""
-    head = "| seed | " + " | ".join(HEADERS[m] for m in METRICS) + " |"
-    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    lines = _head("seed")
     for seed, row in per_seed.items():
-        lines.append(f"| {label} seed {seed} | " + " | ".join(_fmt(m, row[m]) for m in METRICS) + " |")
+        lines.append(f"| {label} seed {seed} | " + " | ".join(_fmt(m, row[m]) for m in TABLE_METRICS) + " |")
     for name, fn in (("mean", np.mean), ("min", np.min), ("max", np.max)):
-        vals = {m: float(fn([row[m] for row in per_seed.values()])) for m in METRICS}
-        lines.append(f"| **{name}** | " + " | ".join(_fmt(m, vals[m]) for m in METRICS) + " |")
+        vals = {m: float(fn([row[m] for row in per_seed.values()])) for m in TABLE_METRICS}
+        lines.append(f"| **{name}** | " + " | ".join(_fmt(m, vals[m]) for m in TABLE_METRICS) + " |")
     return "\n".join(lines)
 
 
@@ -400,6 +532,14 @@ def write_results(eps: list[Episode], out_dir: str | Path, label: str, env_cfg: 
     plots.gap_over_time(eps, env_cfg, out / "gap.png", title=label)
     plots.trajectories(eps, out / "trajectories.png", title=label)
     return by
+
+
+def read_episodes(metrics_json: str | Path) -> list[Episode]:
+    """The episodes of a ``metrics.json`` (:func:`write_results`), for paired comparisons."""
+    from sonarfollow.jsonio import read_json
+
+    fields = set(Episode.__dataclass_fields__)
+    return [Episode(**{k: v for k, v in e.items() if k in fields}) for e in read_json(metrics_json)["episodes"]]
 
 
 def evaluate(agent_spec: str, env_config: str | None = None, seeds: int = DEFAULT_SEEDS, workers: int | None = None,

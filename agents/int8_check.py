@@ -21,8 +21,9 @@ it is *worse* than float by more than that (better is no failure). Three times t
 copies: a change of the copies' own kind fails a given metric about once in a hundred
 (Student's t, 6 degrees of freedom); the largest of four copies, the first rule tried, would
 have failed one of the eight metrics in about half the checks. Measured on the five default-budget
-seeds (README, "How good int8 is"): the perturbed copies move the RMS gap error by up to 17 %,
-the time in band by up to 2.7 points.
+seeds (README, "How good int8 is"; then on the in-beam RMS): the perturbed copies moved the RMS gap
+error by up to 17 %, the time in band by up to 2.7 points. ``sonarfollow fidelity`` (``agents/fidelity.py``)
+is the bar in a statistical form: paired, on 900 episodes per world.
 """
 
 from __future__ import annotations
@@ -41,16 +42,16 @@ from sonarfollow.jsonio import check_output_file, write_json
 PERTURBATION = 1e-3
 """Relative size of the float policy's perturbations."""
 FLOOR_SIGMAS = 3.0
-CHECKED = {"rms_gap_m": (1, "relative"), "in_band": (-1, "points"), "collision_rate": (1, "episodes"),
-           "lost_rate": (1, "episodes")}
+CHECKED = {"track_err_median_m": (1, "relative"), "left_behind_rate": (1, "episodes"), "in_band": (-1, "points"),
+           "collision_rate": (1, "episodes"), "lost_rate": (1, "episodes")}
 """Metric → (the sign of a change for the worse, how a change is measured: relative to float, in
 points, or in points with one episode the least floor): ``score_worlds``' metrics."""
 assert tuple(CHECKED) == WORLD_METRICS
 
 
 def change(metric: str, value: float, reference: float) -> float:
-    """``value`` against ``reference``: relative (RMS: 0.05 = 5 % more) or in points (rates);
-    NaN when either is undefined (an RMS with the leader never in the beam)."""
+    """``value`` against ``reference``: relative (tracking error: 0.05 = 5 % more) or in points
+    (rates); NaN when either is undefined."""
     if not (math.isfinite(value) and math.isfinite(reference)):
         return math.nan
     if CHECKED[metric][1] == "relative":
@@ -110,7 +111,7 @@ def check(model: str | Path | None, perturbations: int = 6, seeds: int = 20, wor
 def _cell(metric: str, v: float | None) -> str:
     if v is None:
         return "—"
-    return f"{v:.3f} m" if metric == "rms_gap_m" else f"{100 * v:.1f} %"
+    return f"{v:.3f} m" if metric == "track_err_median_m" else f"{100 * v:.1f} %"
 
 
 def _delta(metric: str, d: float | None) -> str:

@@ -370,8 +370,8 @@ class Pipeline:
 def _outcome(name: str, r: dict) -> str:
     if "overall" in r:
         o = r["overall"]
-        return (f"RMS gap {o['rms_gap_m']:.3f} m, collisions {100 * o['collision_rate']:.0f} %, "
-                f"lost {100 * o['lost_rate']:.0f} %")
+        return (f"tracking error p50 {o['track_err_median_m']:.3f} m, left behind {100 * o['left_behind_rate']:.0f} %, "
+                f"collisions {100 * o['collision_rate']:.0f} %, echo lost {100 * o['lost_rate']:.0f} %")
     if name == "train":
         return f"{r.get('steps', 0)} steps in {r.get('train_seconds', 0):.0f} s" if "steps" in r else "shipped policy"
     if name == "export":

@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from sonarfollow.agents.evaluate import comparison_table, markdown_table, multi_seed_table  # noqa: E402
+from sonarfollow.agents.paired import paired_table  # noqa: E402
 from sonarfollow.agents.train import SCORE_FORMULA  # noqa: E402
 from sonarfollow.contract import UNO  # noqa: E402
 
@@ -26,7 +27,7 @@ def _training_curve(curve, path: Path) -> bool:
     steps, score, rms = zip(*curve)
     fig, ax = plt.subplots(figsize=(6, 3))
     ax.plot(steps, score, marker="o", label=f"score: {SCORE_FORMULA}")
-    ax.plot(steps, [-r for r in rms], marker=".", label="−RMS gap error [m]")
+    ax.plot(steps, [-r for r in rms], marker=".", label="−in-beam RMS gap error [m]")
     ax.set_xlabel("environment steps")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
@@ -34,6 +35,28 @@ def _training_curve(curve, path: Path) -> bool:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return True
+
+
+PAIRS = (("PPO float vs S-path", "ppo-float", "s-path"), ("PPO int8 vs float", "int8-host", "ppo-float"),
+         ("firmware vs float", "firmware", "ppo-float"))
+"""The report's paired comparisons: (row, A's eval folder, B's)."""
+
+
+def paired_rows(eval_dir: Path) -> dict:
+    """:func:`~sonarfollow.agents.paired.paired` of every pair in :data:`PAIRS` whose two
+    evaluations are there (the same suite seeds)."""
+    from sonarfollow.agents.evaluate import read_episodes
+    from sonarfollow.agents.paired import PairingError, paired
+
+    rows = {}
+    for name, a, b in PAIRS:
+        fa, fb = eval_dir / a / "metrics.json", eval_dir / b / "metrics.json"
+        if fa.is_file() and fb.is_file():
+            try:
+                rows[name] = paired(read_episodes(fa), read_episodes(fb))
+            except PairingError:
+                continue  # evaluated on other seeds (another --seeds): nothing to pair
+    return rows
 
 
 def write_report(pipe) -> Path:
@@ -48,6 +71,12 @@ def write_report(pipe) -> Path:
     if summaries:
         lines += ["## Metrics (overall)", "", "Each figure with its 95 % bootstrap interval over episodes.", "",
                   comparison_table(summaries), ""]
+    pairs = paired_rows(d / "eval")
+    if pairs:
+        lines += ["## Paired comparisons (the same episodes)", "",
+                  "Median tracking error ratio and failure-rate differences, 95 % paired bootstrap intervals; "
+                  "exact McNemar test on the episodes where only one of the two failed.", "",
+                  paired_table(pairs), ""]
     rob = st.get("robustness", {}).get("result")
     if rob:
         lines += ["## Robustness suite (the same scenarios in seeded randomised worlds, seeds 3,000,000+)", "",

@@ -33,13 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import (DEFAULT_SEEDS, SENSITIVITY_SEED_BASE, check_seeds, run_suite,
+from sonarfollow.agents.evaluate import (DEFAULT_SEEDS, OVERALL, SENSITIVITY_SEED_BASE, check_seeds, run_suite,
                                          summarise_by_scenario)
 from sonarfollow.envs.config import CONFIG_DIR, ConfigError, EnvConfig, load_env_config
 from sonarfollow.envs.robustness import RANDOMIZED_ENV_CONFIG, nominal_config, off_ranges, robust_config, with_ranges
 from sonarfollow.jsonio import check_output_file, write_json
 
-ROW_METRICS = ("rms_gap_m", "in_band", "collision_rate", "lost_rate", "echo_frac")
+ROW_METRICS = ("track_err_median_m", "left_behind_rate", "in_band", "collision_rate", "lost_rate", "echo_frac")
 SENSING = ("beam_width_frac", "max_incidence_deg", "corner_echo_range_m", "sonar_noise_std_m", "mount_yaw_deg",
            "mount_offset_m", "temperature_c")
 """The ranges of the sonars (temperature: the speed of sound); ``groups`` rows draw these, or all
@@ -135,8 +135,8 @@ def sensitivity(agent_spec: str, env_config: str | None = None, seeds: int = DEF
         out[name] = {**{m: by["overall"][m] for m in ROW_METRICS}, "episodes": len(eps),
                      "range": drawn.get(name.removeprefix("all but ")),
                      "lost_more": more, "lost_fewer": fewer, "lost_p": sign_test(more, fewer),
-                     "by_scenario": {sc: {m: r[m] for m in ("rms_gap_m", "lost_rate")} for sc, r in by.items()
-                                     if sc != "overall"},
+                     "by_scenario": {sc: {m: r[m] for m in ("track_err_median_m", "lost_rate")}
+                                     for sc, r in by.items() if sc not in OVERALL},
                      "lost_episodes": [[e.scenario, e.seed] for e in eps if e.lost]}
     reference = next(iter(out))
     adjusted = holm({name: r["lost_p"] for name, r in out.items() if name != reference})
@@ -151,23 +151,24 @@ def _pct(v: float) -> str:
 
 def table(results: dict) -> str:
     """Overall metrics per row (the change in loss: episodes lost more / fewer than the first
-    row, the Holm-adjusted p; * below ``ALPHA``), then the lost rate and RMS per scenario."""
-    lines = ["| randomised | range | RMS gap err [m] | in ±5 cm | collisions | target lost | lost more / fewer | "
-             "p (Holm) | echoed |", "|---|---|---|---|---|---|---|---|---|"]
+    row, the Holm-adjusted p; * below ``ALPHA``), then the echo-lost rate and median tracking error per scenario."""
+    lines = ["| randomised | range | track err p50 [m] | left behind | in ±5 cm | collisions | echo lost | "
+             "lost more / fewer | p (Holm) | echoed |", "|---|---|---|---|---|---|---|---|---|---|"]
     reference = next(iter(results))
     for name, r in results.items():
-        rms = "—" if not math.isfinite(r["rms_gap_m"]) else f"{r['rms_gap_m']:.3f}"
+        err = "—" if not math.isfinite(r["track_err_median_m"]) else f"{r['track_err_median_m']:.3f}"
         rng = "" if r["range"] is None or name in ("none", "all") else str(r["range"])
         if name == reference:
             change = p = ""
         else:
             change = f"{r['lost_more']} / {r['lost_fewer']}"
             p = f"{r['lost_p_holm']:.2f}" + (" *" if r["lost_p_holm"] < ALPHA else "")
-        lines.append(f"| {name} | {rng} | {rms} | {_pct(r['in_band'])} | {_pct(r['collision_rate'])} | "
+        lines.append(f"| {name} | {rng} | {err} | {_pct(r['left_behind_rate'])} | {_pct(r['in_band'])} | "
+                     f"{_pct(r['collision_rate'])} | "
                      f"{_pct(r['lost_rate'])} | {change} | {p} | {_pct(r['echo_frac'])} |")
     scenarios = list(next(iter(results.values()))["by_scenario"])
-    for title, metric, fmt in (("Target lost per scenario [%]", "lost_rate", lambda v: f"{100 * v:.0f}"),
-                               ("RMS gap error per scenario [m]", "rms_gap_m",
+    for title, metric, fmt in (("Echo lost per scenario [%]", "lost_rate", lambda v: f"{100 * v:.0f}"),
+                               ("Median tracking error per scenario [m]", "track_err_median_m",
                                 lambda v: "—" if not math.isfinite(v) else f"{v:.3f}")):
         lines += ["", f"{title}:", "", "| randomised | " + " | ".join(scenarios) + " |",
                   "|---|" + "---|" * len(scenarios)]

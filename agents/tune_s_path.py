@@ -77,11 +77,12 @@ def write_best(params: dict, path: Path = DEFAULT_CONFIG) -> None:
 def main(seeds: int, write: bool, env_config: str | None = None) -> int:
     rows = tune(load_env_config(env_config), seeds)
     keys = list(GRID)
-    print("| score | " + " | ".join(keys) + " | RMS gap err [m] | collisions | lost |")
-    print("|---" * (len(keys) + 4) + "|")
+    print("| score | " + " | ".join(keys) + " | in-beam RMS [m] | track err p50 [m] | collisions | echo lost |")
+    print("|---" * (len(keys) + 5) + "|")
     for sc, p, s in rows:
         print(f"| {sc:.3f} | " + " | ".join(str(p[k]) for k in keys)
-              + f" | {s['rms_gap_m']:.3f} | {100 * s['collision_rate']:.1f} % | {100 * s['lost_rate']:.1f} % |")
+              + f" | {s['in_beam_rms_m']:.3f} | {s['track_err_median_m']:.3f} | {100 * s['collision_rate']:.1f} % | "
+              f"{100 * s['lost_rate']:.1f} % |")
     best = rows[0][1]
     print(f"best on {seeds} validation seeds per scenario: {best}")
     if write:

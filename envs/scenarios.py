@@ -23,6 +23,12 @@ LEADER_ACCEL_M_S2 = 1.0
 
 class Scenario:
     name = ""
+    purpose = ""
+    """Why the scenario is in the suite: what it tests."""
+    trackable = True
+    """Whether a follower can keep the leader at all (the oracle, which knows where it is, keeps
+    its band more than half the time); False: it tests the search, not the tracking, and every
+    table flags it (``agents/evaluate.py``)."""
     uses_pose = False
     room_walls: tuple[tuple[float, float, float, float], ...] = ()
     """Rooms (x0, y0, x1, y1) whose walls the world builds, seen from inside."""
@@ -78,6 +84,7 @@ class Scenario:
 
 class Cruise(Scenario):
     name = "cruise"
+    purpose = 'steady straight driving: the tracking error at speed'
 
     def setup(self):
         self.v = self.u(0.2, 0.45) * self.vmax / 0.7
@@ -91,6 +98,7 @@ class Cruise(Scenario):
 
 class SCurve(Scenario):
     name = "s_curve"
+    purpose = 'continuous curves: lateral tracking of a leader that turns both ways'
 
     def setup(self):
         self.v = self.u(0.25, 0.4)
@@ -109,6 +117,7 @@ class SCurve(Scenario):
 
 class StopAndGo(Scenario):
     name = "stop_and_go"
+    purpose = 'sudden stops and starts: holding the distance without hitting the leader'
 
     def setup(self):
         self.v = self.u(0.25, 0.45)
@@ -129,6 +138,7 @@ class StopAndGo(Scenario):
 
 class SharpTurn(Scenario):
     name = "sharp_turn"
+    purpose = 'a sharp turn: keeping the leader in the narrow beams through it'
 
     def setup(self):
         self.v = self.u(0.2, 0.35)
@@ -151,6 +161,7 @@ class SharpTurn(Scenario):
 
 class SpeedRamp(Scenario):
     name = "speed_ramp"
+    purpose = 'a leader speeding up to the top speed: falling behind, and catching up'
 
     def setup(self):
         self.lo = self.u(0.05, 0.15)
@@ -171,6 +182,7 @@ class AbsentThenAppearing(Scenario):
     and turns to lead."""
 
     name = "absent_then_appearing"
+    purpose = 'the leader outside every cone at the start: acquiring it (its error is built in: it starts >= 2 m away)'
     uses_pose = True
 
     def setup(self):
@@ -201,6 +213,8 @@ class AbsentThenAppearing(Scenario):
 
 class LeavingCones(Scenario):
     name = "leaving_cones"
+    purpose = "the leader turns out of the cones and drives off at about the follower's top speed: it tests the search and the reacquisition, not the tracking (no follower can keep it: the oracle's band time is under a quarter)"
+    trackable = False
 
     def setup(self):
         self.v = self.u(0.2, 0.35)
@@ -225,6 +239,7 @@ class RoomPatrol(Scenario):
     clutter whenever they miss the leader (the source's own bench table holds such readings)."""
 
     name = "room_patrol"
+    purpose = 'a room with furniture: echoes off walls and clutter whenever the sonars miss the leader'
     uses_pose = True
     size_m = ((6.0, 9.0), (4.0, 6.0))
     pieces = (3, 5)
@@ -303,6 +318,7 @@ class RoomClutter(RoomPatrol):
     """A smaller, fuller room; the leader slower, with stops."""
 
     name = "room_clutter"
+    purpose = 'a smaller, fuller room, the leader slower, with stops: clutter at short range'
     size_m = ((5.0, 6.5), (3.6, 4.5))
     pieces = (5, 8)
     speed = (0.15, 0.3)
@@ -314,6 +330,8 @@ REGISTRY: dict[str, type[Scenario]] = {
                               RoomPatrol, RoomClutter)
 }
 assert tuple(REGISTRY) == SCENARIOS  # noqa: S101 — a programming invariant, not input validation
+TRACKABLE = frozenset(name for name, cls in REGISTRY.items() if cls.trackable)
+"""The scenarios a follower can do (``Scenario.trackable``)."""
 
 
 def make_scenario(name: str, rng: np.random.Generator, cfg: LeaderConfig, follower_nose_m: float) -> Scenario:

@@ -23,8 +23,8 @@ def strict_loads(text: str):
 
 
 def test_non_finite_metrics_are_null_and_read_back_as_what_they_stand_for():
-    summary = {"reacquire_median_s": math.inf, "reacquire_p90_s_ci": (1.5, math.inf), "rms_gap_m": math.nan,
-               "rms_gap_m_ci": (math.nan, math.nan), "in_band": 0.25, "best_step": None,
+    summary = {"reacquire_median_s": math.inf, "reacquire_p90_s_ci": (1.5, math.inf), "in_beam_rms_m": math.nan,
+               "in_beam_rms_m_ci": (math.nan, math.nan), "in_band": 0.25, "best_step": None,
                "episodes": [{"reacquire_s": [0.18, np.float64("inf")]}], "curve": [[2048, 0.1, math.nan]]}
     text = dumps(summary)
     raw = strict_loads(text)
@@ -33,7 +33,7 @@ def test_non_finite_metrics_are_null_and_read_back_as_what_they_stand_for():
     back = loads(text)
     assert back["reacquire_median_s"] == math.inf and back["reacquire_p90_s_ci"] == [1.5, math.inf]
     assert back["episodes"][0]["reacquire_s"] == [0.18, math.inf]
-    assert math.isnan(back["rms_gap_m"]) and all(math.isnan(v) for v in back["rms_gap_m_ci"])
+    assert math.isnan(back["in_beam_rms_m"]) and all(math.isnan(v) for v in back["in_beam_rms_m_ci"])
     assert math.isnan(back["curve"][0][2]) and back["curve"][0][:2] == [2048, 0.1]
     assert back["in_band"] == 0.25 and back["best_step"] is None  # a null elsewhere stays None
 
@@ -42,7 +42,7 @@ def test_non_finite_metrics_are_null_and_read_back_as_what_they_stand_for():
     ({"metrics": {"overall": {"in_band": math.nan}}}, "metrics.overall.in_band is nan"),
     ({"runs": [{"energy_j": np.float32("inf")}]}, r"runs\[0\].energy_j is inf"),
     ({"reacquire_p90_s": -math.inf}, "reacquire_p90_s is -inf.*null there stands for inf"),
-    ({"rms_gap_m": math.inf}, "rms_gap_m is inf.*null there stands for nan"),
+    ({"in_beam_rms_m": math.inf}, "in_beam_rms_m is inf.*null there stands for nan"),
     (math.nan, "the value is nan"),
 ])
 def test_any_other_non_finite_value_is_refused_at_write_time_naming_where(data, where, tmp_path):
@@ -72,7 +72,7 @@ def test_nulls_name_metrics_the_evaluation_has():
     from sonarfollow.agents.evaluate import METRICS, Episode
 
     metrics = set(METRICS) | {f"{m}_ci" for m in METRICS} | set(Episode.__dataclass_fields__)
-    assert set(NULLS) - {"curve"} <= metrics
+    assert set(NULLS) - {"curve", "rms_gap_m", "rms_gap_m_ci"} <= metrics  # the in-beam RMS's old name: old files
 
 
 def _tracked_json() -> list[Path]:

@@ -25,7 +25,7 @@ def test_summary_pools_episodes():
     a = Episode("x", 1, steps=10, in_range=4, sq_err=0.04, in_band=5, collision=True, dduty=1.0, energy_j=2.0)
     b = Episode("x", 2, steps=10, in_range=0, sq_err=0.0, in_band=0, lost=True, dduty=0.0, energy_j=4.0)
     s = summarise([a, b])
-    assert s["rms_gap_m"] == pytest.approx(0.1)  # sqrt(0.04 / 4), only in-range steps count
+    assert s["in_beam_rms_m"] == pytest.approx(0.1)  # sqrt(0.04 / 4), only in-range steps count
     assert s["in_band"] == pytest.approx(0.25)
     assert s["collision_rate"] == 0.5 and s["lost_rate"] == 0.5
     assert s["dduty"] == pytest.approx(0.05) and s["energy_j"] == pytest.approx(3.0)
@@ -45,7 +45,7 @@ def test_evaluate_writes_json_markdown_and_plots(tmp_path):
     data = read_json(tmp_path / "out" / "metrics.json")
     n = len(load_env_config().episode.scenarios)  # one seed of every scenario (9 with the two rooms)
     assert data["metrics"]["overall"]["episodes"] == n == by["overall"]["episodes"]
-    assert "| **overall** |" in (tmp_path / "out" / "metrics.md").read_text()
+    assert "| **overall** (mean over scenarios) |" in (tmp_path / "out" / "metrics.md").read_text()
     for png in ("gap.png", "trajectories.png"):
         assert (tmp_path / "out" / png).stat().st_size > 1000
 
@@ -57,15 +57,15 @@ def test_metrics_json_is_strict_and_reads_back_never_reacquired_as_infinite(tmp_
     env_yaml = tmp_path / "short.yaml"
     env_yaml.write_text("episode:\n  duration_s: 7.0\n  scenarios: [leaving_cones, absent_then_appearing]\n")
     by = evaluate("s-path", str(env_yaml), seeds=1, workers=1, out_dir=tmp_path / "out")
-    assert by["overall"]["reacquire_p90_s"] == math.inf and math.isnan(by["absent_then_appearing"]["rms_gap_m"])
+    assert by["overall"]["reacquire_p90_s"] == math.inf and math.isnan(by["absent_then_appearing"]["in_beam_rms_m"])
     text = (tmp_path / "out" / "metrics.json").read_text()
     raw = strict_loads(text)  # raises on Infinity / NaN
     assert raw["metrics"]["overall"]["reacquire_p90_s"] is None
-    assert raw["metrics"]["absent_then_appearing"]["rms_gap_m"] is None
+    assert raw["metrics"]["absent_then_appearing"]["in_beam_rms_m"] is None
     assert None in next(e for e in raw["episodes"] if e["scenario"] == "leaving_cones")["reacquire_s"]
     back = read_json(tmp_path / "out" / "metrics.json")
     assert back["metrics"]["overall"]["reacquire_p90_s"] == math.inf
-    assert math.isnan(back["metrics"]["absent_then_appearing"]["rms_gap_m"])
+    assert math.isnan(back["metrics"]["absent_then_appearing"]["in_beam_rms_m"])
     assert math.inf in next(e for e in back["episodes"] if e["scenario"] == "leaving_cones")["reacquire_s"]
     assert markdown_table(back["metrics"]) == markdown_table(by) and "∞" in markdown_table(back["metrics"])
 

@@ -37,7 +37,7 @@ def test_quick_run_reports_every_controller(quick_run):
     # the firmware in the loop matches the host int8 policy: its commands are bit-exact
     # (tests/firmware), what differs is its own timing of the echoes (micros(), ±1 tick)
     host, fw = pipe.state["int8"]["result"]["overall"], pipe.state["loop"]["result"]["overall"]
-    assert abs(host["rms_gap_m"] - fw["rms_gap_m"]) < 0.02
+    assert abs(host["track_err_median_m"] - fw["track_err_median_m"]) < 0.02
     assert host["collision_rate"] == fw["collision_rate"]
 
 
@@ -100,11 +100,11 @@ def test_stages_json_is_strict_and_a_new_pipeline_reads_back_what_it_meant(tmp_p
     pipe = Pipeline(tmp_path / "run.yaml", quick=True, out=tmp_path / "run")
     pipe.run("baseline")
     raw = strict_loads((pipe.dir / "stages.json").read_text())["baseline"]["result"]
-    assert raw["overall"]["reacquire_p90_s"] is None and raw["by_scenario"]["absent_then_appearing"]["rms_gap_m"] is None
+    assert raw["overall"]["reacquire_p90_s"] is None and raw["by_scenario"]["absent_then_appearing"]["in_beam_rms_m"] is None
     again = Pipeline(tmp_path / "run.yaml", quick=True, out=pipe.dir)
     back = again.state["baseline"]["result"]
     assert back["overall"]["reacquire_p90_s"] == math.inf
-    assert math.isnan(back["by_scenario"]["absent_then_appearing"]["rms_gap_m"])
+    assert math.isnan(back["by_scenario"]["absent_then_appearing"]["in_beam_rms_m"])
     from sonarfollow.agents.report import write_report
 
     (pipe.dir / "report.md").unlink()

@@ -4,7 +4,7 @@ fine-tuning rollouts, the choices between models and the suites never share an e
 from sonarfollow.agents import evaluate as ev
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
-from sonarfollow.agents import teacher, train
+from sonarfollow.agents import fidelity, teacher, train
 from sonarfollow.export import qat
 
 
@@ -26,6 +26,8 @@ def test_the_seed_blocks_are_disjoint():
         "compare": _block(ev.COMPARE_SEED_BASE, 1000, 100, n),
         "int8-check": _block(ev.FLOOR_SEED_BASE, 1000, 100, n),
         "sensitivity": _block(ev.SENSITIVITY_SEED_BASE, 1000, 100, n),
+        "fidelity": _block(fidelity.FIDELITY_SEED_BASE, 1000, 200, n),
+        "scenario flags (tests)": _block(ev.VALIDATION_SEED_BASE + 900, 1000, 5, n),
         "robustness suite": _block(ROBUSTNESS_SEED_BASE, 1000, 1000, n),
         # training-side: behaviour cloning's rollouts (BCConfig's bounds), seeds 0..399
         "behaviour cloning": {train.BC_SEED_BASE + 1000 * s + 100 * r + k for s in range(400)

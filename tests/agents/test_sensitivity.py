@@ -125,7 +125,7 @@ def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsy
     out = tmp_path / "sens.json"
     assert sens.main("s-path", 1, 1, str(out), keys="mass_frac,beam_width_frac") == 0
     text = capsys.readouterr().out
-    assert "| none |" in text and "| beam_width_frac | 0.2 |" in text and "Target lost per scenario" in text
+    assert "| none |" in text and "| beam_width_frac | 0.2 |" in text and "Echo lost per scenario" in text
     data = json.load(open(out))
     assert data["checked"]["seed_base"] == sens.SENSITIVITY_SEED_BASE
     rows = data["rows"]

@@ -27,16 +27,17 @@ def test_a_perturbed_actor_is_seeded_small_and_leaves_the_original_alone():
         actor.perturbed(1.5, 0)
 
 
-def _s(rms, band, coll=0.0, lost=0.0, episodes=180):
-    return {"rms_gap_m": rms, "in_band": band, "collision_rate": coll, "lost_rate": lost, "episodes": episodes}
+def _s(track, band, coll=0.0, lost=0.0, episodes=180, behind=0.0):
+    return {"track_err_median_m": track, "left_behind_rate": behind, "in_band": band, "collision_rate": coll,
+            "lost_rate": lost, "episodes": episodes}
 
 
 def test_the_verdict_fails_only_what_is_worse_than_the_floor():
     one = 1 / 180
     v = verdict({"float": _s(0.100, 0.800, 0.0, 0.05), "int8": _s(0.104, 0.780, 2 * one, 0.02),
                  "perturbed 1": _s(0.101, 0.805, 0.0, 0.05), "perturbed 2": _s(0.099, 0.795, 0.0, 0.05)})
-    assert v["rms_gap_m"]["floor"] == pytest.approx(0.03) and v["rms_gap_m"]["int8_change"] == pytest.approx(0.04)
-    assert not v["rms_gap_m"]["passes"]  # 4 % worse; the copies moved ±1 %: floor 3 %
+    assert v["track_err_median_m"]["floor"] == pytest.approx(0.03) and v["track_err_median_m"]["int8_change"] == pytest.approx(0.04)
+    assert not v["track_err_median_m"]["passes"]  # 4 % worse; the copies moved ±1 %: floor 3 %
     assert v["in_band"]["floor"] == pytest.approx(0.015) and not v["in_band"]["passes"]  # 2 points fewer
     assert v["lost_rate"]["passes"]  # better than float: no failure, however far
     # the copies never collided: the floor is one episode, and int8 collided in two
@@ -60,12 +61,12 @@ def test_int8_check_runs_both_worlds_and_reports(sb3_model_path, tmp_path, capsy
     assert checked["seeds_per_scenario"] == 1 and checked["perturbations"] == 1 and checked["seed_base"] == 2_000_200
     assert set(res) == {"nominal", "randomised"}
     for world in res.values():
-        assert set(world) == {"rms_gap_m", "in_band", "collision_rate", "lost_rate"}
+        assert set(world) == {"track_err_median_m", "left_behind_rate", "in_band", "collision_rate", "lost_rate"}
         assert all(len(m["perturbed_changes"]) == 1 and isinstance(m["passes"], bool) for m in world.values())
     failed = [m for w in res.values() for m in w.values() if not m["passes"]]
     assert rc == (1 if failed else 0)
     text = capsys.readouterr().out
-    assert "| nominal | rms_gap_m |" in text and "floor" in text
+    assert "| nominal | track_err_median_m |" in text and "floor" in text
     with pytest.raises(ConfigError, match="perturbations"):
         check(sb3_model_path, perturbations=0)
     with pytest.raises(ConfigError, match="seeds must be an integer in 1..100"):
@@ -75,7 +76,7 @@ def test_int8_check_runs_both_worlds_and_reports(sb3_model_path, tmp_path, capsy
 def test_an_undefined_metric_is_neither_a_pass_nor_a_failure():
     nan = float("nan")
     v = verdict({"float": _s(nan, 0.8), "int8": _s(0.1, 0.8), "perturbed 1": _s(nan, 0.8)})
-    assert v["rms_gap_m"]["passes"] is None and v["rms_gap_m"]["float"] is None
+    assert v["track_err_median_m"]["passes"] is None and v["track_err_median_m"]["float"] is None
     v = verdict({"float": _s(0.1, 0.8), "int8": _s(0.11, 0.8), "perturbed 1": _s(nan, 0.8), "perturbed 2": _s(0.1, 0.8)})
-    assert v["rms_gap_m"]["perturbed_changes"][0] is None and v["rms_gap_m"]["floor"] == 0.0
-    assert v["rms_gap_m"]["passes"] is False  # the copy that measured something moved nothing
+    assert v["track_err_median_m"]["perturbed_changes"][0] is None and v["track_err_median_m"]["floor"] == 0.0
+    assert v["track_err_median_m"]["passes"] is False  # the copy that measured something moved nothing

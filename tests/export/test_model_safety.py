@@ -327,9 +327,7 @@ def test_a_flipped_byte_is_a_corrupt_archive_before_anything_else(tmp_path):
 
 
 def test_trust_comes_from_the_argument_or_the_environment(monkeypatch):
-    from sonarfollow.cli import TRUST_MODEL_ENV
-
-    assert TRUST_MODEL_ENV == A.TRUST_MODEL_ENV == TRUST_ENV
+    assert A.TRUST_MODEL_ENV == TRUST_ENV
     monkeypatch.delenv(TRUST_ENV, raising=False)
     assert not A.model_trusted() and A.model_trusted(True)
     monkeypatch.setenv(TRUST_ENV, "1")
