@@ -21,7 +21,7 @@ from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.jsonio import check_output_file, write_json
 
 KEYS = ("score", *WORLD_METRICS)
-AGENTS = ("s-path", "oracle", "ppo", "default")
+AGENTS = ("s-path", "oracle", "ppo", "default", "int8", "firmware")
 """Agent specs taken as a group's run besides paths (``s-path:CONFIG`` too)."""
 
 

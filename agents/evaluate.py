@@ -8,7 +8,10 @@ Metric definitions (also in the README), the headline first:
   episode whose gap ran away cannot carry the whole suite, as it carries a pooled RMS.
 * ``left_behind_rate`` — fraction of episodes in which the true gap exceeds d_safe +
   ``LEFT_BEHIND_M`` (1.5 m) for ``LOST_AFTER_S`` (2 s) on end: the user-visible failure, "it
-  is no longer following" (whatever the sensors say).
+  is no longer following" (whatever the sensors say). It counts from the first step the gap
+  is within that margin (a leader that starts farther away, ``absent_then_appearing``, is being
+  approached, not left); a follower that never gets that close is left behind if its gap ends
+  the episode beyond the margin for 2 s.
 * ``lost_rate`` — shown as *echo lost*: fraction of episodes in which the leader, once echoed,
   gives no echo for ``LOST_AFTER_S`` on end — or never echoes at all (a follower that never
   acquires the leader has lost it from the start). "Echoed": some module's reading is an echo
@@ -33,7 +36,9 @@ Scenarios come first: :func:`summarise_by_scenario` gives one summary per scenar
 same; its interval from a bootstrap stratified by scenario), ``overall_trackable``, the same over
 the scenarios an agent can do (``envs.scenarios.TRACKABLE``: the oracle keeps its band < 50 % of
 the time in the others, which test the search, not the tracking), and ``pooled``, every episode
-as one sample (what training's selection score reads).
+as one sample (what training's selection score reads). The overall reacquire times are the
+quantiles of every loss of the rows' episodes (a mean of per-scenario quantiles would count a
+scenario without a loss as 0 s).
 
 Every summary carries a 95 % bootstrap interval per metric (episodes resampled with
 replacement, ``BOOTSTRAP_RESAMPLES`` times, seeded): two agents whose intervals overlap are not
@@ -57,6 +62,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -161,6 +167,8 @@ class Recorder:
         self.period = cfg.timing.control_period_s
         self.run_steps = int(round(LOST_AFTER_S / self.period))
         self.seen, self.unseen_run, self.behind_run = False, 0, 0
+        self.near = False
+        """Whether the gap has been within d_safe + LEFT_BEHIND_M yet (left behind counts from then)."""
         self.prev = np.zeros(2)
         self.trace: dict[str, list] = {k: [] for k in self.TRACE}
 
@@ -184,8 +192,10 @@ class Recorder:
         self.seen |= vis
         self.unseen_run = 0 if vis else self.unseen_run + 1
         ep.lost |= self.seen and self.unseen_run >= self.run_steps
-        self.behind_run = self.behind_run + 1 if gap > self.d_safe + LEFT_BEHIND_M else 0
-        ep.left_behind |= self.behind_run >= self.run_steps
+        far = gap > self.d_safe + LEFT_BEHIND_M
+        self.near |= not far
+        self.behind_run = self.behind_run + 1 if far else 0
+        ep.left_behind |= self.near and self.behind_run >= self.run_steps
         ep.final_gap_m = float(gap)
         for k, v in zip(self.trace, (info["t_s"], gap, in_beam, vis, *info["follower_pose"][:2],
                                      *info["leader_pose"][:2], *action)):
@@ -194,6 +204,7 @@ class Recorder:
     def finish(self) -> Episode:
         ep = self.ep
         ep.lost |= not self.seen  # never acquired
+        ep.left_behind |= self.behind_run >= self.run_steps  # never came near, and still far at the end
         if self.seen and self.unseen_run >= LOSS_MIN_PERIODS:
             ep.reacquire_s.append(math.inf)  # lost to the end
         ep.trace = self.trace
@@ -248,9 +259,10 @@ def _point(c: dict[str, np.ndarray], reacq: list[list[float]], idx: np.ndarray) 
     }
 
 
-def _interval(vals: np.ndarray) -> tuple[float, float]:
+def interval(vals: np.ndarray) -> tuple[float, float]:
     """The 95 % percentile interval of bootstrap draws, by order statistics (no interpolation:
     a bound may be ∞, a loss never reacquired); NaN draws (an undefined metric) left out."""
+    vals = np.asarray(vals, dtype=float)
     vals = vals[~np.isnan(vals)]
     if not len(vals):
         return (math.nan, math.nan)
@@ -272,7 +284,7 @@ def _summary(eps: list[Episode], bootstrap: int, seed: int) -> tuple[dict, np.nd
 def _with_intervals(out: dict, draws: np.ndarray | None) -> dict:
     if draws is not None:
         for j, m in enumerate(METRICS):
-            out[f"{m}_ci"] = _interval(draws[:, j])
+            out[f"{m}_ci"] = interval(draws[:, j])
     return out
 
 
@@ -285,21 +297,12 @@ def summarise(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPLES, seed: in
 def _mean_over(points: list[dict], draws: list[np.ndarray | None], n: int) -> dict:
     """The mean over scenarios of their figures (NaN ones, undefined, left out), and its
     interval from the scenarios' own draws (resampled within each: a stratified bootstrap)."""
-    with np.errstate(invalid="ignore"):
-        out: dict = {}
-        for m in METRICS:
-            vals = np.array([p[m] for p in points], dtype=float)
-            out[m] = float(np.nanmean(vals)) if (~np.isnan(vals)).any() else math.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a metric undefined in every scenario: NaN
+        out: dict = {m: float(np.nanmean([p[m] for p in points])) for m in METRICS}
         out["episodes"], out["scenarios"] = n, len(points)
         if draws and all(d is not None for d in draws):
-            stacked = np.stack(draws)  # scenarios × bootstrap × metrics
-            with np.errstate(all="ignore"):
-                import warnings
-
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN metric: NaN
-                    means = np.nanmean(stacked, axis=0)
-            out = _with_intervals(out, means)
+            out = _with_intervals(out, np.nanmean(np.stack(draws), axis=0))  # scenarios × draws × metrics
     return out
 
 
@@ -322,6 +325,11 @@ def summarise_by_scenario(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPL
         out["overall_trackable"] = _mean_over([out[s] for s in trackable], [draws[s] for s in trackable],
                                               sum(out[s]["episodes"] for s in trackable))
     out["pooled"] = summarise(eps, bootstrap)
+    for row in ("overall", "overall_trackable") if len(scs) > 1 else ():
+        if row in out:  # reacquire times: quantiles of every loss, not a mean of quantiles (0 s where none)
+            pool = out["pooled"] if row == "overall" else summarise([e for e in eps if e.scenario in trackable],
+                                                                     bootstrap)
+            out[row].update({k: pool[k] for k in pool if k.startswith("reacquire")})
     return out
 
 
@@ -539,7 +547,10 @@ def read_episodes(metrics_json: str | Path) -> list[Episode]:
     from sonarfollow.jsonio import read_json
 
     fields = set(Episode.__dataclass_fields__)
-    return [Episode(**{k: v for k, v in e.items() if k in fields}) for e in read_json(metrics_json)["episodes"]]
+    rows = read_json(metrics_json)["episodes"]
+    if any("sq_err_all" not in e or "left_behind" not in e for e in rows):
+        raise ValueError(f"{metrics_json} was written before evaluation v2 (no tracking error): evaluate again")
+    return [Episode(**{k: v for k, v in e.items() if k in fields}) for e in rows]
 
 
 def evaluate(agent_spec: str, env_config: str | None = None, seeds: int = DEFAULT_SEEDS, workers: int | None = None,

@@ -35,7 +35,7 @@ def _int8_model(model: str | Path | None, env_cfg, qat):
     from sonarfollow.export.actor import fold_normalisation, load_actor, resolve_model
     from sonarfollow.export.export import quantize_model
 
-    if model in (None, "default", "ppo"):
+    if model is None:
         from sonarfollow.contract import GENERATED_DIR
         from sonarfollow.export.cgen import load_header_model
 
@@ -49,9 +49,13 @@ def check(model: str | Path | None = None, seeds: int = DEFAULT_SEEDS, firmware:
     """{world: {"int8 vs float": paired result + verdict, ["firmware vs float": ...]}}."""
     from sonarfollow.export.actor import resolve_model
 
+    model = None if model in ("ppo", "default") else model
     check_seeds("fidelity", seeds, most=200)
+    if model is None and qat is not None:
+        raise ValueError("fidelity --qat: the shipped policy is checked as its committed header holds it; "
+                         "--qat applies with --model")
     env_cfg = nominal_config(load_env_config(env_config))
-    if firmware and model not in (None, "default", "ppo"):
+    if firmware and model is not None:
         raise ValueError("fidelity --firmware checks the firmware built from the committed header: the shipped "
                          "policy (ship a model first to check its firmware)")
     path = resolve_model(model)
@@ -95,6 +99,7 @@ def main(model: str | None, seeds: int, firmware: bool, workers: int | None, out
           "[0.95, 1.05], no outcome worse by McNemar p < 0.05\n")
     print(table(results))
     if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
         write_json(out, {"checked": {"model": model, "seeds_per_scenario": seeds, "seed_base": FIDELITY_SEED_BASE,
                                      "firmware": firmware, "env_config": env_config}, **results})
     failed = [f"{w}: {n}" for w, rows in results.items() for n, r in rows.items() if not r["verdict"]["passes"]]

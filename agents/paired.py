@@ -10,6 +10,9 @@ noise, so their difference is measured far more precisely than two separate summ
   on the discordant pairs (``scipy.stats.binomtest``: of the episodes where one agent failed and
   the other did not, is A's share different from half?), with the counts behind it.
 
+The ratio is of medians over every paired episode (pooled, not per scenario: the pairs are the
+unit resampled).
+
 :func:`fidelity` turns that into the verdict of the int8 and firmware fidelity bar: on at least
 ``FIDELITY_EPISODES`` paired episodes per world, the interval of the tracking-error ratio lies
 within ``FIDELITY_RATIO`` and no outcome is worse by McNemar at ``ALPHA``.
@@ -21,7 +24,7 @@ import math
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import BOOTSTRAP_RESAMPLES, Episode
+from sonarfollow.agents.evaluate import BOOTSTRAP_RESAMPLES, Episode, interval
 
 OUTCOMES = ("left_behind", "lost", "collision")
 """The per-episode failures compared (``Episode`` fields)."""
@@ -51,14 +54,16 @@ def pair(a: list[Episode], b: list[Episode]) -> tuple[list[Episode], list[Episod
 
 
 def _interval(data: tuple[np.ndarray, ...], statistic, seed: int, resamples: int) -> tuple[float, float]:
+    """The 95 % paired bootstrap interval of ``statistic`` (``scipy.stats.bootstrap``, the pairs
+    resampled together), read by order statistics of its bootstrap distribution as the summaries'
+    intervals are (``agents/evaluate.py``)."""
     from scipy.stats import bootstrap
 
     if len(data[0]) < 2:
         return (math.nan, math.nan)
     res = bootstrap(data, statistic, paired=True, vectorized=True, n_resamples=resamples, method="percentile",
                     rng=np.random.default_rng(seed))
-    ci = res.confidence_interval
-    return (float(ci.low), float(ci.high))
+    return interval(res.bootstrap_distribution)
 
 
 def _median_ratio(x, y, axis=-1):
@@ -70,15 +75,20 @@ def _mean_diff(x, y, axis=-1):
     return np.mean(x, axis=axis) - np.mean(y, axis=axis)
 
 
-def mcnemar(a: np.ndarray, b: np.ndarray) -> dict:
-    """The exact McNemar test of two paired binary outcomes: ``a_only`` episodes where only A
-    failed, ``b_only`` where only B did, and the two-sided p of ``a_only`` out of the discordant
-    ones under a fair coin (1 when there are none)."""
+def mcnemar_p(a_only: int, b_only: int) -> float:
+    """The exact two-sided McNemar p of ``a_only`` against ``b_only`` discordant pairs: the
+    binomial test of ``a_only`` out of them under a fair coin (1 when there are none)."""
     from scipy.stats import binomtest
 
-    a_only, b_only = int(np.sum(a & ~b)), int(np.sum(~a & b))
     n = a_only + b_only
-    return {"a_only": a_only, "b_only": b_only, "p": float(binomtest(a_only, n, 0.5).pvalue) if n else 1.0}
+    return float(binomtest(a_only, n, 0.5).pvalue) if n else 1.0
+
+
+def mcnemar(a: np.ndarray, b: np.ndarray) -> dict:
+    """The exact McNemar test of two paired binary outcomes: ``a_only`` episodes where only A
+    failed, ``b_only`` where only B did, and :func:`mcnemar_p`."""
+    a_only, b_only = int(np.sum(a & ~b)), int(np.sum(~a & b))
+    return {"a_only": a_only, "b_only": b_only, "p": mcnemar_p(a_only, b_only)}
 
 
 def paired(a: list[Episode], b: list[Episode], resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> dict:

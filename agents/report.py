@@ -54,8 +54,8 @@ def paired_rows(eval_dir: Path) -> dict:
         if fa.is_file() and fb.is_file():
             try:
                 rows[name] = paired(read_episodes(fa), read_episodes(fb))
-            except PairingError:
-                continue  # evaluated on other seeds (another --seeds): nothing to pair
+            except (PairingError, ValueError):
+                continue  # evaluated on other seeds (another --seeds), or before v2: nothing to pair
     return rows
 
 

@@ -91,11 +91,9 @@ def worlds(cfg: EnvConfig, keys: list[str] | None = None, leave_out: bool = Fals
 
 def sign_test(more: int, fewer: int) -> float:
     """Exact two-sided p-value of ``more`` against ``fewer`` discordant pairs (McNemar's test)."""
-    n = more + fewer
-    if n == 0:
-        return 1.0
-    k = min(more, fewer)
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)  # integers: no overflow
+    from sonarfollow.agents.paired import mcnemar_p
+
+    return mcnemar_p(more, fewer)
 
 
 def holm(p: dict[str, float]) -> dict[str, float]:

@@ -38,7 +38,7 @@ from tqdm import tqdm
 from sonarfollow.agents.children import EnvInChild
 from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, actor_from_sb3_policy, load_model
 from sonarfollow.agents.evaluate import (FINALIST_SEED_BASE, VALIDATION_SEED_BASE, comparison_table, markdown_table,
-                                         run_suite, summarise, write_results)
+                                         run_suite, summarise, summarise_by_scenario, write_results)
 from sonarfollow.envs import ENV_ID
 from sonarfollow import runstate
 from sonarfollow.jsonio import read_json, write_json
@@ -569,8 +569,8 @@ def score_worlds(agent_spec: str, env_cfg: EnvConfig, seeds: int, seed_base: int
                         robustness=world == "randomised", seed_base=seed_base)
         if episodes is not None:
             episodes[world] = eps
-        s = summarise(eps, bootstrap=0)
-        out[world] = {"score": score(s), **{k: s[k] for k in WORLD_METRICS}}
+        by = summarise_by_scenario(eps, bootstrap=0)  # the metrics as every table has them: mean over scenarios
+        out[world] = {"score": score(by["pooled"]), **{k: by["overall"][k] for k in WORLD_METRICS}}
     out["both"] = {k: (out["nominal"][k] + out["randomised"][k]) / 2 for k in out["nominal"]}
     return out
 

@@ -246,7 +246,7 @@ def model_from_dict(data: dict, spec: ObservationSpec) -> QuantModel:
         q = QuantModel(layers, spec, data["act_scales"], str(data["source_digest"]),
                        _ints(data["golden_in"], np.int64, "golden inputs"),
                        _ints(data["golden_out"], np.int64, "golden outputs"))
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"not an int8 model record (missing or malformed {exc})") from None
     if not np.array_equal(forward_int(q, q.golden_in), q.golden_out):
         raise ModelError("the int8 model misses its own golden vectors")

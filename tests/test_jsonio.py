@@ -72,6 +72,9 @@ def test_nulls_name_metrics_the_evaluation_has():
     from sonarfollow.agents.evaluate import METRICS, Episode
 
     metrics = set(METRICS) | {f"{m}_ci" for m in METRICS} | set(Episode.__dataclass_fields__)
+    from sonarfollow.agents.paired import OUTCOMES
+
+    metrics |= {"track_err_ratio", "track_err_ratio_ci"} | {f"{k}_diff_ci" for k in OUTCOMES}  # paired comparisons
     assert set(NULLS) - {"curve", "rms_gap_m", "rms_gap_m_ci"} <= metrics  # the in-beam RMS's old name: old files
 
 

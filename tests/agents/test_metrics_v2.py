@@ -59,6 +59,15 @@ def test_a_follower_that_stops_dead_is_left_behind_two_seconds_after_its_gap_pas
     assert s["in_beam_rms_m"] < 0.5 < s["track_err_median_m"]
 
 
+def test_a_leader_that_starts_far_away_is_approached_not_left():
+    """absent_then_appearing: the gap starts beyond the margin and closes; that is no failure."""
+    start = D + LEFT_BEHIND_M + 1.0
+    closing = [max(D, start - 0.01 * k) for k in range(400)]  # 0.17 m/s closing: > 2 s beyond the margin
+    assert not _episode(closing).left_behind
+    assert _episode([start] * 400).left_behind  # never came near, and far at the end
+    assert _episode(closing + [D + v * k * DT for v in (0.3,) for k in range(200)]).left_behind  # then dropped
+
+
 def test_a_follower_that_loses_the_leader_at_a_known_step():
     k_lost, n = 120, 400
     ep = _episode([D] * n, visible=[k < k_lost for k in range(n)])
@@ -72,6 +81,11 @@ def test_a_follower_that_loses_the_leader_at_a_known_step():
 def test_overall_is_the_mean_over_scenarios_and_pooled_is_kept():
     eps = [_episode([D + 0.1] * 100, scenario="cruise", seed=s) for s in range(9)]
     eps.append(_episode([D + 1.0] * 100, scenario="s_curve"))
+    spread = [_episode([D + e] * 100, scenario="stop_and_go", seed=s) for s, e in enumerate((0.1, 0.2, 0.3, 0.4))]
+    by = summarise_by_scenario(spread + [_episode([D] * 100, scenario="cruise")], bootstrap=500)
+    lo, hi = by["overall"]["track_err_median_m_ci"]  # (stop_and_go's median + 0) / 2, resampled within it
+    assert by["overall"]["track_err_median_m"] == pytest.approx(0.125)
+    assert 0.05 - 1e-12 <= lo < 0.125 < hi <= 0.2 + 1e-12
     by = summarise_by_scenario(eps, bootstrap=200)
     assert by["cruise"]["track_err_median_m"] == pytest.approx(0.1)
     assert by["overall"]["track_err_median_m"] == pytest.approx(0.55)  # each scenario weighs the same
