@@ -338,7 +338,8 @@ def rms_or_worst(summary: dict) -> float:
     """The in-beam RMS gap error, or 5 m where it is undefined (the leader never in the beam).
     The selection score keeps it (evaluation v2 left model selection as it was); the tables
     show the tracking error over every step instead (``agents/evaluate.py``)."""
-    return summary["in_beam_rms_m"] if math.isfinite(summary["in_beam_rms_m"]) else 5.0
+    rms = summary["in_beam_rms_m"] if "in_beam_rms_m" in summary else summary["rms_gap_m"]  # or written before v2
+    return rms if math.isfinite(rms) else 5.0
 
 
 # -- behaviour cloning ------------------------------------------------------------------------------

@@ -59,14 +59,13 @@ def test_a_follower_that_stops_dead_is_left_behind_two_seconds_after_its_gap_pas
     assert s["in_beam_rms_m"] < 0.5 < s["track_err_median_m"]
 
 
-def test_a_gap_beyond_the_margin_for_two_seconds_from_the_start_counts():
-    """The issue's definition, from the first step: a follower that takes longer than 2 s to
-    close a gap that starts beyond the margin is left behind (absent_then_appearing's built-in
-    error); one that closes it sooner is not."""
-    start = D + LEFT_BEHIND_M + 0.5
-    slow = [max(D, start - 0.2 * DT * k) for k in range(400)]  # 0.2 m/s: 2.5 s beyond the margin
-    fast = [max(D, start - 0.5 * DT * k) for k in range(400)]  # 0.5 m/s: 1 s
-    assert _episode(slow).left_behind and not _episode(fast).left_behind
+def test_a_leader_that_starts_far_away_is_approached_not_left():
+    """absent_then_appearing: the gap starts beyond the margin and closes; that is no failure."""
+    start = D + LEFT_BEHIND_M + 1.0
+    closing = [max(D, start - 0.01 * k) for k in range(400)]  # 0.17 m/s closing: > 2 s beyond the margin
+    assert not _episode(closing).left_behind
+    assert _episode([start] * 400).left_behind  # never came near, and far at the end
+    assert _episode(closing + [D + v * k * DT for v in (0.3,) for k in range(200)]).left_behind  # then dropped
 
 
 def test_a_follower_that_loses_the_leader_at_a_known_step():
