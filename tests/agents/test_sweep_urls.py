@@ -4,12 +4,6 @@ or ``~/.pgpass`` (libpq's own) against a real PostgreSQL server that demands one
 printed, parsed or not, and ``--best`` of a study that does not exist refused with nothing
 created. Nothing mocked."""
 
-import os
-import shutil
-import signal
-import subprocess
-import tempfile
-import time
 from urllib.parse import quote
 
 import optuna
@@ -19,11 +13,12 @@ from sqlalchemy.engine import make_url
 
 from sonarfollow import cli
 from sonarfollow.agents import sweep as sw
-from tests.agents.conftest import _free_port, _pg_bin, _user
+from tests.agents.conftest import postgres_server
 from tests.agents.test_sweep import write_sweep
 
 pytestmark = pytest.mark.filterwarnings("ignore::optuna.exceptions.ExperimentalWarning")
-STORAGE_ENV = "SONARFOLLOW_SWEEP_STORAGE"  # the name the README gives
+STORAGE_ENV = sw.STORAGE_ENV
+assert STORAGE_ENV == "SONARFOLLOW_SWEEP_STORAGE"  # the name the README gives
 BAD_PORT = "postgresql://u:secret@host:notaport/db"
 PASSWORD = "pg-secret@{x}:/% é"  # the server's: every character a URL or .pgpass must escape
 
@@ -39,49 +34,10 @@ def _no_libpq_defaults(monkeypatch, tmp_path):
 
 @pytest.fixture(scope="module")
 def password_server():
-    """A throwaway PostgreSQL server (as conftest's) whose only login is ``postgres`` with
+    """A throwaway PostgreSQL server (conftest's) whose only login is ``postgres`` with
     PASSWORD (scram-sha-256, no trust): (host, port)."""
-    bindir = _pg_bin()
-    if bindir is None:
-        pytest.skip("PostgreSQL server binaries absent (/usr/lib/postgresql/*/bin; Debian package postgresql)")
-    psycopg2 = pytest.importorskip("psycopg2", reason="psycopg2-binary (the sweep extra) is not installed")
-    root = tempfile.mkdtemp(prefix="sonarfollow-pgauth-")
-    data, sock, pwfile = os.path.join(root, "data"), os.path.join(root, "sock"), os.path.join(root, "pw")
-    os.mkdir(sock)
-    with open(pwfile, "w") as fh:
-        fh.write(PASSWORD)
-    if os.geteuid() == 0:
-        for p in (root, sock, pwfile):
-            shutil.chown(p, "postgres")
-    port = _free_port()
-    subprocess.run([f"{bindir}/initdb", "-D", data, "-U", "postgres", "--auth=scram-sha-256", f"--pwfile={pwfile}",
-                    "-E", "UTF8"], check=True, capture_output=True, text=True, cwd=root, **_user())
-    log = open(os.path.join(root, "server.log"), "w")
-    server = subprocess.Popen([f"{bindir}/postgres", "-D", data, "-h", "127.0.0.1", "-p", str(port), "-k", sock,
-                               "-c", "fsync=off"], stdout=log, stderr=subprocess.STDOUT, cwd=root, **_user())
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                psycopg2.connect(host="127.0.0.1", port=port, user="postgres", password=PASSWORD,
-                                 dbname="postgres").close()
-                break
-            except psycopg2.OperationalError:
-                if server.poll() is not None or time.monotonic() > deadline:
-                    log.flush()
-                    raise RuntimeError("the test PostgreSQL server did not start:\n"
-                                       + open(os.path.join(root, "server.log")).read()) from None
-                time.sleep(0.2)
+    with postgres_server("sonarfollow-pgauth-", auth="scram-sha-256", password=PASSWORD) as port:
         yield "127.0.0.1", port
-    finally:
-        server.send_signal(signal.SIGINT)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait()
-        log.close()
-        shutil.rmtree(root, ignore_errors=True)
 
 
 def _sweep(*args: str) -> int:
