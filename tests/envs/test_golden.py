@@ -28,27 +28,20 @@ CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(  # make te
 
 @pytest.mark.parametrize("which", CORES)
 @pytest.mark.parametrize("name", sorted(CASES))
-def test_trajectory_is_the_recorded_one_bit_for_bit(name, which, monkeypatch):
-    """Either core: the Python reference and the compiled one both reproduce the recording."""
-    if fingerprint() != RECORDED_ON:
-        pytest.skip(f"recorded on {RECORDED_ON}, this machine is {fingerprint()}: other libm/pymunk/NumPy doubles; "
-                    "the tolerance check and the compiled-vs-Python check (test_core.py) run here")
-    monkeypatch.setenv(core.CORE_ENV, which)
-    got = rollout_digest(name)
-    want = RECORDED[name]
-    assert got["follower_pose"] == want["follower_pose"] and got["energy_j"] == want["energy_j"], name
-    assert got == want, f"{name}: the rollout's digest changed (same end pose; some step differs)"
-
-
-@pytest.mark.parametrize("which", CORES)
-@pytest.mark.parametrize("name", sorted(CASES))
-def test_trajectory_ends_where_the_recorded_one_does(name, which, monkeypatch):
-    """On any machine: the same resets and collisions, the end pose and energy within TOLERANCE."""
+def test_trajectory_is_the_recorded_one(name, which, monkeypatch):
+    """Either core, on any machine: the same resets and collisions, the end pose and energy
+    within TOLERANCE; and bit for bit where the float environment is the recording's."""
     monkeypatch.setenv(core.CORE_ENV, which)
     got, want = rollout_digest(name), RECORDED[name]
     assert (got["resets"], got["collisions"]) == (want["resets"], want["collisions"]), name
     assert got["follower_pose"] == pytest.approx(want["follower_pose"], rel=0, abs=TOLERANCE), name
     assert got["energy_j"] == pytest.approx(want["energy_j"], rel=0, abs=TOLERANCE), name
+    if fingerprint() != RECORDED_ON:
+        pytest.skip(f"within {TOLERANCE:g} of the recording; bit for bit not checked: recorded on {RECORDED_ON}, "
+                    f"this machine is {fingerprint()} (other libm/pymunk/NumPy doubles; the compiled-vs-Python "
+                    "check, test_core.py, runs here)")
+    assert got["follower_pose"] == want["follower_pose"] and got["energy_j"] == want["energy_j"], name
+    assert got == want, f"{name}: the rollout's digest changed (same end pose; some step differs)"
 
 
 def test_the_digest_sees_a_one_ulp_change(monkeypatch):
