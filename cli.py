@@ -169,32 +169,30 @@ def _model_flags(parser: argparse.ArgumentParser, unfinished: bool = True) -> No
         parser.add_argument("--allow-unfinished", action="store_true", help=UNFINISHED_HELP)
 
 
-def _agent_model(spec: str | None) -> str | None:
-    """The model path in an agent spec (``evaluate --agent``), if it names one."""
-    if spec is None or spec in ("s-path", "oracle", "firmware", "ppo", "default", "int8", "int8-qat", "int8-ptq"):
-        return None
-    if spec.startswith(("s-path:", "firmware:")):
-        return None
-    if spec.startswith("int8"):
-        return spec.partition(":")[2] or None
-    return spec
+def _int8_vs_float_flags(parser: argparse.ArgumentParser) -> None:
+    """The flags ``int8-check`` and ``fidelity`` share after their own."""
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
+    parser.add_argument("--out", default=None, help="write the results as JSON here")
+    parser.add_argument("--env-config", default=None,
+                        help="partial YAML over configs/env/default.yaml (randomisation off)")
+    parser.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
+    _model_flags(parser)
 
 
 def model_paths(args: argparse.Namespace) -> list[str]:
     """The model paths (files or run folders) a parsed command line names (not ship's run:
     ``ship`` checks it itself, called from anywhere)."""
+    from sonarfollow.agents.base import model_in_spec
+
     cmd = args.command
     if cmd in ("evaluate", "sensitivity"):
-        paths = [_agent_model(args.agent)]
+        paths = [model_in_spec(args.agent)]
     elif cmd in ("export", "int8-check", "fidelity", "replay"):
         paths = [args.model]
     elif cmd == "teacher":
         paths = [args.init]
     elif cmd == "compare":  # NAME=RUN[,RUN...]; a malformed one is compare's to report
-        from sonarfollow.agents.compare import AGENTS
-
-        paths = [r for g in args.groups if "=" in g for r in g.partition("=")[2].split(",")
-                 if r and r not in AGENTS and not r.startswith("s-path:")]
+        paths = [model_in_spec(r) for g in args.groups if "=" in g for r in g.partition("=")[2].split(",") if r]
     else:
         paths = []
     return [p for p in paths if p]
@@ -295,11 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
     k.add_argument("--perturbations", type=int, default=6, help="perturbed float copies (default 6)")
     k.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20, at most 100)")
-    k.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    k.add_argument("--out", default=None, help="write the results as JSON here")
-    k.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
-    k.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
-    _model_flags(k)
+    _int8_vs_float_flags(k)
     k.set_defaults(func=_int8_check)
 
     f = sub.add_parser("fidelity", help="int8 (and the firmware) against float, paired on 900 validation episodes per "
@@ -307,11 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy and its header)")
     f.add_argument("--seeds", type=int, default=100, help="validation seeds per scenario (default 100: 900 episodes)")
     f.add_argument("--firmware", action="store_true", help="also the firmware in the loop (simavr; the shipped policy)")
-    f.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
-    f.add_argument("--out", default=None, help="write the results as JSON here")
-    f.add_argument("--env-config", default=None, help="partial YAML over configs/env/default.yaml (randomisation off)")
-    f.add_argument("--qat", choices=("on", "off"), default=None, help="as for export")
-    _model_flags(f)
+    _int8_vs_float_flags(f)
     f.set_defaults(func=_fidelity)
 
     v = sub.add_parser("sensitivity", help="the suite with one randomised range at a time: which uncertain "

@@ -20,6 +20,19 @@ class Agent(Protocol):
         ``act`` (the firmware agent takes the raw echo widths from it)."""
 
 
+NAMED_AGENTS = ("s-path", "oracle", "firmware", "ppo", "default", "int8", "int8-qat", "int8-ptq")
+"""Agent specs that name no model file (``s-path:CONFIG`` and ``firmware:ELF`` neither)."""
+
+
+def model_in_spec(spec: str | None) -> str | None:
+    """The model path an agent spec names (``runs/x``, ``int8:runs/x``), None if it names none."""
+    if spec is None or spec in NAMED_AGENTS or spec.startswith(("s-path:", "firmware:")):
+        return None
+    if spec.startswith("int8"):
+        return spec.partition(":")[2] or None
+    return spec
+
+
 def make_agent(spec: str, env_cfg, **kw) -> Agent:
     """Build an agent from its command-line spec: ``s-path[:CONFIG]``, ``oracle``, ``firmware[:ELF]``, ``int8[:MODEL]``
     (``int8-qat``/``int8-ptq``: quantisation-aware fine-tuning on/off),

@@ -7,7 +7,7 @@ runs of the selection :func:`~sonarfollow.agents.train.score` and the metrics be
 world and averaged over the two (``both``: what training's finalists are chosen by).
 
 Every group's runs meet the same episodes, so each group of one run (a model, or an agent such
-as ``s-path``) is also compared with the first such group episode by episode
+as ``s-path``: :data:`~sonarfollow.agents.base.NAMED_AGENTS`) is also compared with the first such group episode by episode
 (:func:`sonarfollow.agents.paired.paired`: the paired intervals of the tracking-error ratio and
 of the failure-rate differences, exact McNemar tests), per world (``paired`` in the JSON)."""
 
@@ -15,14 +15,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sonarfollow.agents.base import model_in_spec
 from sonarfollow.agents.evaluate import COMPARE_SEED_BASE as SEED_BASE, check_seeds
 from sonarfollow.agents.train import WORLD_METRICS, WORLDS, score_worlds
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.jsonio import check_output_file, write_json
 
 KEYS = ("score", *WORLD_METRICS)
-AGENTS = ("s-path", "oracle", "ppo", "default", "int8", "firmware")
-"""Agent specs taken as a group's run besides paths (``s-path:CONFIG`` too)."""
 
 
 def parse_groups(specs: list[str]) -> dict[str, list[Path | str]]:
@@ -35,7 +34,7 @@ def parse_groups(specs: list[str]) -> dict[str, list[Path | str]]:
         if name == "paired":
             raise ConfigError("compare: 'paired' names the paired comparisons in the results: call the group otherwise")
         for r in runs.split(","):
-            if r in AGENTS or r.startswith("s-path:"):
+            if model_in_spec(r) is None:  # an agent such as s-path, oracle, ppo, firmware
                 groups.setdefault(name, []).append(r)
                 continue
             if not Path(r).exists():

@@ -31,17 +31,15 @@ WORLDS = ("nominal", "randomised")
 
 def _int8_model(model: str | Path | None, env_cfg, qat):
     """The int8 model to check: the committed header's for the shipped policy (what the firmware
-    holds), else the model quantised as the export does."""
-    from sonarfollow.export.actor import fold_normalisation, load_actor, resolve_model
-    from sonarfollow.export.export import quantize_model
-
+    holds), else the model quantised as the export does (``Int8Agent.from_model``)."""
     if model is None:
         from sonarfollow.contract import GENERATED_DIR
         from sonarfollow.export.cgen import load_header_model
 
         return load_header_model(GENERATED_DIR)
-    path = resolve_model(model)
-    return quantize_model(fold_normalisation(load_actor(path)), env_cfg, path, qat)[0]
+    from sonarfollow.agents.int8 import Int8Agent
+
+    return Int8Agent.from_model(str(model), env_cfg, qat=qat).q
 
 
 def check(model: str | Path | None = None, seeds: int = DEFAULT_SEEDS, firmware: bool = False,

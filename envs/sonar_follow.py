@@ -26,7 +26,7 @@ def real_actions(action) -> np.ndarray:
     a = np.asarray(action)
     if a.dtype.kind not in "iuf":
         raise ValueError(f"action must be real numbers (duties in [-1, 1]), got dtype {a.dtype}: {a.tolist()!r}")
-    return a.astype(np.float64)
+    return a.astype(np.float64, copy=False)
 
 
 class SonarFollowEnv(gym.Env):
