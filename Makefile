@@ -12,7 +12,7 @@ CONSTRAINTS := constraints.txt
 # kernels and MKL's conditional-numerical-reproducibility mode, so a test that assumes the
 # float results of one CPU fails here first, not on a user's machine
 ALT_NUMERICS := ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE
-# the compiled physics core (envs/_core.c), rebuilt in place when it changes
+# the compiled physics core (src/sonarfollow/envs/csrc/), rebuilt in place when it changes
 CORE_STAMP := $(VENV)/.core
 
 .PHONY: run quick test bench firmware deps venv core lock clean
@@ -33,10 +33,10 @@ bench: venv core
 	$(BIN)/sonarfollow bench
 
 core:                     ## the compiled physics core (pip install -e builds it too; this rebuilds it after an edit)
-	@ls envs/_core*.so >/dev/null 2>&1 || rm -f $(CORE_STAMP)   # a deleted build is rebuilt
+	@ls src/sonarfollow/envs/_core*.so >/dev/null 2>&1 || rm -f $(CORE_STAMP)   # a deleted build is rebuilt
 	@$(MAKE) --no-print-directory $(CORE_STAMP)
 
-$(CORE_STAMP): $(STAMP) envs/_core.c envs/_sonar.c envs/_period.c envs/_batch.c envs/_core.h envs/core.py setup.py
+$(CORE_STAMP): $(STAMP) $(wildcard src/sonarfollow/envs/csrc/*) src/sonarfollow/envs/core.py setup.py
 	$(BIN)/python setup.py -q build_ext --inplace
 	touch $@
 
@@ -65,4 +65,4 @@ lock:                     ## refresh constraints.txt from this venv (after `make
 	mv $(CONSTRAINTS).tmp $(CONSTRAINTS)
 
 clean:
-	rm -rf $(VENV) runs results firmware/build-* *.egg-info build envs/_core.*.so
+	rm -rf $(VENV) runs results firmware/build-* src/*.egg-info build src/sonarfollow/envs/_core.*.so

@@ -26,13 +26,15 @@ EXTRA_DEFS ?=
 # the Python that knows the contract (the project's venv when there is one)
 PYTHON ?= $(firstword $(wildcard $(abspath ../.venv/bin/python)) python3)
 # hard limits of the board (flash after its bootloader), the project's goals for the build, the
-# bootloader's baud: from sonarfollow/contract.py
-CHIP := $(shell cd .. && $(PYTHON) -c "import sys; sys.path.insert(0, '.'); \
-  from contract import UNO as c, board; b = board('$(BOARD)'); \
+# bootloader's baud: from sonarfollow/contract/board.py
+# (contract/board.py imports nothing of the package: read by path, in a checkout or a wheel's copy)
+CONTRACT_DIR := $(firstword $(wildcard $(abspath ../src/sonarfollow/contract) $(abspath ../contract)))
+CHIP := $(shell $(PYTHON) -c "import sys; sys.path.insert(0, '$(CONTRACT_DIR)'); \
+  from board import UNO as c, board; b = board('$(BOARD)'); \
   print(b.sketch_flash_b, c.sram_b, c.firmware_flash_goal_b, c.firmware_sram_goal_b, b.upload_baud, \
         b.flash_budget_b, c.sram_budget_b)" 2>/dev/null)
 ifneq ($(words $(CHIP)),7)
-BOARD_ERROR := BOARD=$(BOARD): not a board of sonarfollow/contract.py BOARDS (or $(PYTHON) cannot read the contract)
+BOARD_ERROR := BOARD=$(BOARD): not a board of sonarfollow/contract/board.py BOARDS (or $(PYTHON) cannot read the contract)
 endif
 FLASH_LIMIT ?= $(word 1,$(CHIP))
 SRAM_LIMIT  ?= $(word 2,$(CHIP))
@@ -60,8 +62,8 @@ all: size
 
 # the headers shared with Python must be what the contract generates: stop loudly if not
 contract:
-	@cd .. && $(PYTHON) -m sonarfollow.contract --check >/dev/null || { \
-	  cd .. && $(PYTHON) -m sonarfollow.contract --check; exit 1; }
+	@cd .. && $(PYTHON) -m sonarfollow.codegen --check >/dev/null || { \
+	  cd .. && $(PYTHON) -m sonarfollow.codegen --check; exit 1; }
 
 board:
 ifneq ($(BOARD_ERROR),)

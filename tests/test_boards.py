@@ -5,7 +5,7 @@ import dataclasses
 
 import pytest
 
-from sonarfollow import contract
+from sonarfollow.codegen import headers as contract
 from sonarfollow.contract import BOARDS, PWM_MAX, Pin
 
 

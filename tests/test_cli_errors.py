@@ -29,7 +29,7 @@ def bad(tmp_path_factory):
     import torch
     from stable_baselines3 import PPO, SAC
 
-    from sonarfollow.agents.train import load_train_config
+    from sonarfollow.training.train import load_train_config
     from sonarfollow.envs.config import load_env_config
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
@@ -159,7 +159,7 @@ def test_a_pool_worker_error_is_the_serial_exception(tmp_path):
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
 
-    from sonarfollow.agents import evaluate as ev
+    from sonarfollow.evaluation import evaluate as ev
     from sonarfollow.export.actor import ModelError
     from sonarfollow.envs.config import load_env_config
 
@@ -191,7 +191,7 @@ TINY_TRAIN = {"total_timesteps": 256, "n_envs": 1, "checkpoint_interval_steps": 
     ({"ppo": {"gae_lambda": 1.5}}, "ppo.gae_lambda", "less than or equal to 1"),
 ], ids=lambda v: next(iter(v)) if isinstance(v, dict) else None)
 def test_a_training_config_of_the_wrong_type_is_refused_before_any_run_folder(tmp_path, bad_value, key, says):
-    from sonarfollow.config import deep_merge
+    from sonarfollow.common.config import deep_merge
 
     conf = tmp_path / "bad.yaml"
     conf.write_text(yaml.safe_dump(deep_merge(TINY_TRAIN, bad_value)))

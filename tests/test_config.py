@@ -6,15 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from sonarfollow.agents.train import train_config_from_saved
-from sonarfollow.config import ConfigError
+from sonarfollow.training.train import train_config_from_saved
+from sonarfollow.common.config import ConfigError
 from sonarfollow.envs.config import ENV_SCHEMA_VERSION, dump_env_config, env_config_from_saved, load_env_config
 
-ROOT = Path(__file__).resolve().parent.parent
+from sonarfollow.common.paths import CONFIG_DIR, POLICY_DIR  # noqa: E402
 
 
 def test_the_shipped_policy_record_loads():
-    record = json.loads((ROOT / "agents" / "policies" / "default" / "record.json").read_text())
+    record = json.loads((POLICY_DIR / "default" / "record.json").read_text())
     env = env_config_from_saved(record["config"]["env"], "record.json")
     train = train_config_from_saved(record["config"]["train"], "record.json")
     assert env.observation.features[:2] == ("ranges", "prev_duty") and train.seed == record["seed"]
@@ -57,17 +57,17 @@ def test_a_key_left_over_after_migration_is_named():
 
 
 def _committed(folder: str) -> list[Path]:
-    return sorted((ROOT / "configs" / folder).glob("*.yaml"))
+    return sorted((CONFIG_DIR / folder).glob("*.yaml"))
 
 
 @pytest.mark.parametrize("path", _committed("env") + _committed("train") + _committed("run") + _committed("sweep"),
                          ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_every_committed_config_loads(path):
     """What the README tells users to run must at least parse and validate."""
-    from sonarfollow.agents.pipeline import RunConfig
-    from sonarfollow.agents.sweep import load_sweep
-    from sonarfollow.agents.train import load_train_config
-    from sonarfollow.config import read_yaml, validate
+    from sonarfollow.pipeline.run import RunConfig
+    from sonarfollow.training.sweep import load_sweep
+    from sonarfollow.training.train import load_train_config
+    from sonarfollow.common.config import read_yaml, validate
 
     kind = path.parent.name
     if kind == "env":

@@ -8,17 +8,18 @@ import sys
 import numpy as np
 import pytest
 
-from sonarfollow import contract
+from sonarfollow.codegen import headers as contract
 from sonarfollow.contract import BOARDS, InputState, ObservationSpec, Pin
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.export.cgen import render_features
 from sonarfollow.export.ckernel import SRC, WARN, _compile
 
 ASAN = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]
 
 
 def test_generated_headers_are_what_the_contract_makes():
-    assert contract.check() == [], "regenerate with: python -m sonarfollow.contract --write"
+    assert contract.check() == [], "regenerate with: python -m sonarfollow.codegen --write"
 
 
 def test_check_fails_loudly_on_a_hand_edit(tmp_path, monkeypatch):
@@ -87,7 +88,7 @@ def c_inputs(tmp_path_factory):
     spec = ObservationSpec.from_env(load_env_config(overrides={
         "observation": {"features": ["ranges", "prev_duty", "since_echo", "last_range"], "history": 4,
                         "echo_memory_periods": 20}}))
-    (d / "sf_policy_data.h").write_text("\n".join(["#define SF_POLICY_N_IN %d" % spec.n, *contract.render_features(spec), ""]))
+    (d / "sf_policy_data.h").write_text("\n".join(["#define SF_POLICY_N_IN %d" % spec.n, *render_features(spec), ""]))
     main = d / "main.c"
     main.write_text(r'''
 #include <stdio.h>
@@ -133,5 +134,5 @@ def test_c_inputs_equal_the_python_input_state(c_inputs):
 
 
 def test_contract_cli():
-    res = subprocess.run([sys.executable, "-m", "sonarfollow.contract", "--check"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "sonarfollow.codegen", "--check"], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr

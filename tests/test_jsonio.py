@@ -1,4 +1,4 @@
-"""Strict JSON (``sonarfollow.jsonio``): non-finite metrics as null and back, anything else
+"""Strict JSON (``sonarfollow.common.jsonio``): non-finite metrics as null and back, anything else
 non-finite refused at write time, and no tracked JSON file with a non-standard constant."""
 
 import json
@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sonarfollow.jsonio import NULLS, dumps, loads, read_json, write_json
+from sonarfollow.common.jsonio import NULLS, dumps, loads, read_json, write_json
 
 ROOT = Path(__file__).resolve().parent.parent
+from sonarfollow.common.paths import POLICY_DIR  # noqa: E402
 
 
 def strict_loads(text: str):
@@ -69,10 +70,10 @@ def test_files_written_before_with_python_literals_still_read(tmp_path):
 
 
 def test_nulls_name_metrics_the_evaluation_has():
-    from sonarfollow.agents.evaluate import METRICS, Episode
+    from sonarfollow.evaluation.evaluate import METRICS, Episode
 
     metrics = set(METRICS) | {f"{m}_ci" for m in METRICS} | set(Episode.__dataclass_fields__)
-    from sonarfollow.agents.paired import OUTCOMES
+    from sonarfollow.evaluation.paired import OUTCOMES
 
     metrics |= {"track_err_ratio", "track_err_ratio_ci"} | {f"{k}_diff_ci" for k in OUTCOMES}  # paired comparisons
     assert set(NULLS) - {"curve", "rms_gap_m", "rms_gap_m_ci"} <= metrics  # the in-beam RMS's old name: old files
@@ -86,11 +87,11 @@ def _tracked_json() -> list[Path]:
 
 def test_every_tracked_json_file_is_strict():
     files = _tracked_json()
-    assert ROOT / "agents" / "policies" / "default" / "record.json" in files
+    assert POLICY_DIR / "default" / "record.json" in files
     bad = {}
     for path in files:
         try:
             strict_loads(path.read_text())
         except ValueError as exc:
             bad[str(path.relative_to(ROOT))] = str(exc)
-    assert not bad, f"JSON files with non-standard constants (rewrite them with sonarfollow.jsonio): {bad}"
+    assert not bad, f"JSON files with non-standard constants (rewrite them with sonarfollow.common.jsonio): {bad}"

@@ -22,30 +22,40 @@ def _imports(path: Path, top_level_only: bool = False) -> set[str]:
     return out
 
 
-def _room(room: str) -> dict[str, set[str]]:
-    return {p.name: _imports(p) for p in sorted((ROOT / room).glob("*.py"))}
+PACKAGE = ROOT / "src" / "sonarfollow"
 
 
-def test_export_never_imports_agents():
-    bad = {f: sorted(m for m in mods if m.startswith("sonarfollow.agents")) for f, mods in _room("export").items()}
-    assert not any(bad.values()), f"export imports agents: {bad}"
+def test_layers_import_one_way_counting_imports_inside_functions():
+    """The layers of pyproject.toml's [tool.importlinter] (cli > pipeline > training, telemetry >
+    evaluation, codegen > agents > export > envs > contract > common): no module imports from a
+    layer above its own, at module level or inside a function."""
+    res = subprocess.run([str(Path(sys.executable).with_name("lint-imports")), "--no-cache"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout[-4000:] + res.stderr[-2000:]
 
 
-def test_envs_import_neither_agents_nor_export():
-    bad = {f: sorted(m for m in mods if m.startswith(("sonarfollow.agents", "sonarfollow.export")))
-           for f, mods in _room("envs").items()}
-    assert not any(bad.values()), f"envs imports agents/export: {bad}"
+def test_no_import_cycle_spans_two_modules():
+    import grimp
+
+    g = grimp.build_graph("sonarfollow", cache_dir=None)
+    # the graph sees imports inside functions (the agent registry builds its agents lazily)
+    assert g.direct_import_exists(importer="sonarfollow.agents.registry", imported="sonarfollow.agents.firmware_agent")
+    cycles = sorted({tuple(sorted((m, i))) for m in g.modules for i in g.find_modules_directly_imported_by(m)
+                     if m != i and not i.startswith(m + ".") and not m.startswith(i + ".")  # a package and its own modules
+                     and g.chain_exists(importer=i, imported=m)})
+    assert not cycles, f"modules that import each other (directly or through others): {cycles}"
 
 
-def test_the_contract_and_the_shared_machinery_import_no_room_at_module_level():
-    for name in ("contract.py", "config.py", "jsonio.py"):
-        mods = _imports(ROOT / name, top_level_only=True)
-        assert not [m for m in mods if m.startswith("sonarfollow.")], (name, mods)
+def test_the_contract_and_the_shared_machinery_import_nothing_above_them():
+    for path in [*(PACKAGE / "common").glob("*.py"), *(PACKAGE / "contract").glob("*.py")]:
+        mods = _imports(path)
+        assert not [m for m in mods if m.startswith("sonarfollow.") and not m.startswith(
+            ("sonarfollow.common", "sonarfollow.contract"))], (path.name, mods)
 
 
 def test_world_modules_do_not_import_gymnasium_or_yaml():
     for name in ("world.py", "robot.py", "motor.py", "sonar.py", "scenarios.py", "config.py"):
-        mods = _imports(ROOT / "envs" / name, top_level_only=True)
+        mods = _imports(PACKAGE / "envs" / name, top_level_only=True)
         assert not {"gymnasium", "yaml"} & {m.split(".")[0] for m in mods}, (name, mods)
 
 

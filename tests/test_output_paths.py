@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sonarfollow.cli import main
-from sonarfollow.jsonio import check_output_dir, check_output_file
+from sonarfollow.common.jsonio import check_output_dir, check_output_file
 
 
 def _unwritable(tmp_path: Path) -> Path:
@@ -26,10 +26,10 @@ def _unwritable(tmp_path: Path) -> Path:
 @pytest.fixture
 def no_suite(monkeypatch):
     """Fail the test if any command gets as far as running episodes."""
-    import sonarfollow.agents.compare as compare
-    import sonarfollow.agents.evaluate as evaluate
-    import sonarfollow.agents.int8_check as int8_check
-    import sonarfollow.agents.sensitivity as sensitivity
+    import sonarfollow.evaluation.compare as compare
+    import sonarfollow.evaluation.evaluate as evaluate
+    import sonarfollow.evaluation.int8_check as int8_check
+    import sonarfollow.evaluation.sensitivity as sensitivity
 
     def ran(*a, **k):
         raise AssertionError("the work started before the output path was checked")

@@ -16,11 +16,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from sonarfollow.agents.evaluate import (DEFAULT_SEEDS, EVAL_SEED_BASE, Episode, comparison_table, markdown_table,
+from sonarfollow.evaluation.evaluate import (DEFAULT_SEEDS, EVAL_SEED_BASE, Episode, comparison_table, markdown_table,
                                          run_suite, summarise_by_scenario)
-from sonarfollow.agents.paired import paired, paired_table
+from sonarfollow.evaluation.paired import paired, paired_table
 from sonarfollow.envs.config import load_env_config
-from sonarfollow.jsonio import read_json, write_json
+from sonarfollow.common.jsonio import read_json, write_json
 
 HERE = Path(__file__).resolve().parent
 JSON = HERE / "evaluation_v2.json"
@@ -51,7 +51,7 @@ def _episodes(rows: list[dict], first: int | None = None) -> list[Episode]:
 
 
 def render_fidelity(data: dict) -> list[str]:
-    from sonarfollow.agents.fidelity import table
+    from sonarfollow.evaluation.fidelity import table
 
     c = data.pop("checked")
     return ["## Fidelity: int8 and the firmware against float", "",

@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="build folder (default: a temporary one)")
     args = ap.parse_args(argv)
 
-    from sonarfollow.agents.evaluate import run_episode
+    from sonarfollow.evaluation.evaluate import run_episode
     from sonarfollow.agents.firmware_agent import FIRMWARE_DIR, FirmwareAgent
     from sonarfollow.contract import InputState
     from sonarfollow.envs.config import load_env_config

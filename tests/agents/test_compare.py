@@ -1,10 +1,10 @@
 """``sonarfollow compare``: configs' runs on validation seeds, never the suite's."""
 
-from sonarfollow.agents import compare as cmp
-from sonarfollow.agents.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE
+from sonarfollow.evaluation import compare as cmp
+from sonarfollow.evaluation.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
 from sonarfollow.export.actor import DEFAULT_MODEL
-from sonarfollow.jsonio import read_json
+from sonarfollow.common.jsonio import read_json
 from tests.test_jsonio import strict_loads
 
 

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import (EVAL_SEED_BASE, Episode, evaluate, markdown_table, run_suite, suite,
+from sonarfollow.evaluation.evaluate import (EVAL_SEED_BASE, Episode, evaluate, markdown_table, run_suite, suite,
                                          summarise)
 from sonarfollow.envs.config import load_env_config
-from sonarfollow.jsonio import read_json
+from sonarfollow.common.jsonio import read_json
 from tests.test_jsonio import strict_loads
 
 
@@ -82,7 +82,7 @@ class _Parked:
 
 def test_a_leader_never_seen_counts_as_lost():
     """Not acquiring the leader is no better than losing it: the metric must not reward it."""
-    from sonarfollow.agents.evaluate import run_episode
+    from sonarfollow.evaluation.evaluate import run_episode
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     far = SonarFollowEnv(load_env_config(overrides={"episode": {"duration_s": 3.0}, "leader": {"start_gap_m": 6.0}}))

@@ -11,7 +11,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sonarfollow.export.actor import ModelError, fold_normalisation, load_actor
-from sonarfollow.agents.evaluate import run_suite
+from sonarfollow.evaluation.evaluate import run_suite
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.export import export as ex

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from sonarfollow.agents import train as tr
+from sonarfollow.training import train as tr
 from sonarfollow.envs.config import ConfigError
 
 TINY_YAML = """\

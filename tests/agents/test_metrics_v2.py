@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import (LEFT_BEHIND_M, LOST_AFTER_S, VALIDATION_SEED_BASE, Episode, Recorder,
+from sonarfollow.evaluation.evaluate import (LEFT_BEHIND_M, LOST_AFTER_S, VALIDATION_SEED_BASE, Episode, Recorder,
                                          markdown_table, run_suite, summarise, summarise_by_scenario)
-from sonarfollow.agents.paired import FIDELITY_EPISODES, PairingError, fidelity, mcnemar, paired, paired_table
+from sonarfollow.evaluation.paired import FIDELITY_EPISODES, PairingError, fidelity, mcnemar, paired, paired_table
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.scenarios import REGISTRY, TRACKABLE
 

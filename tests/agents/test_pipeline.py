@@ -6,7 +6,7 @@ import os
 import pytest
 import yaml
 
-from sonarfollow.agents.pipeline import DEFAULT_RUN_CONFIG, Pipeline, StageError
+from sonarfollow.pipeline.run import DEFAULT_RUN_CONFIG, Pipeline, StageError
 from tests.test_jsonio import strict_loads
 
 
@@ -105,7 +105,7 @@ def test_stages_json_is_strict_and_a_new_pipeline_reads_back_what_it_meant(tmp_p
     back = again.state["baseline"]["result"]
     assert back["overall"]["reacquire_p90_s"] == math.inf
     assert math.isnan(back["by_scenario"]["absent_then_appearing"]["in_beam_rms_m"])
-    from sonarfollow.agents.report import write_report
+    from sonarfollow.evaluation.report import write_report
 
     (pipe.dir / "report.md").unlink()
     row = next(l for l in write_report(again).read_text().splitlines() if l.startswith("| S-path (baseline"))
@@ -125,18 +125,14 @@ def test_a_physics_change_reruns_what_depends_on_it(quick_run, tmp_path):
     every stage that runs the world is due again; the firmware build is not."""
     import shutil
 
-    from sonarfollow.agents.pipeline import ROOT
+    from sonarfollow.common.paths import PACKAGE_DIR
 
     pipe, _ = quick_run
-    src = tmp_path / "src"
-    for part in ("contract.py", "config.py", "envs", "agents", "export", "configs", "firmware/sonarfollow",
-                 "firmware/Makefile", "firmware/arduino.mk", "firmware/sim"):
-        (src / part).parent.mkdir(parents=True, exist_ok=True)
-        copy = shutil.copytree if (ROOT / part).is_dir() else shutil.copyfile
-        copy(ROOT / part, src / part)
+    src = tmp_path / "sonarfollow"  # the firmware's sources are named by absolute path: not copied
+    shutil.copytree(PACKAGE_DIR, src, ignore=shutil.ignore_patterns("__pycache__"))
     again = Pipeline(quick=True, out=pipe.dir)
     again.source_root = src
-    from sonarfollow.agents.pipeline import _hash
+    from sonarfollow.pipeline.run import _hash
 
     before = {s.name: _hash(*s.inputs()) for s in again.stages}
     assert before == {n: pipe.state[n]["key"] for n in before}  # the copy hashes as the tree
@@ -151,7 +147,7 @@ def test_a_physics_change_reruns_what_depends_on_it(quick_run, tmp_path):
 def test_stage_keys_ignore_build_products_in_source_folders(tmp_path):
     """A rebuilt extension (another compiler, another machine) reruns nothing: its sources are
     what the key covers."""
-    from sonarfollow.agents.pipeline import _hash
+    from sonarfollow.pipeline.run import _hash
 
     (tmp_path / "core.c").write_text("int x;")
     before = _hash(tmp_path)

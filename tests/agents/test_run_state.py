@@ -1,4 +1,4 @@
-"""What a run folder is (``sonarfollow.runstate``): the status training writes at its start, at
+"""What a run folder is (``sonarfollow.common.runstate``): the status training writes at its start, at
 every checkpoint and at its end; ``killed?`` when the recorded process is gone; commands that
 take a model refusing one of an unfinished run (unless ``--allow-unfinished``); a resume adding
 up the training time of every part."""
@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sonarfollow import runstate
-from sonarfollow.agents import train as tr
-from sonarfollow.jsonio import read_json, write_json
+from sonarfollow.common import runstate
+from sonarfollow.training import train as tr
+from sonarfollow.common.jsonio import read_json, write_json
 from tests.agents.test_train import TINY
 from tests.test_cli_errors import shown_lines, sonarfollow
 

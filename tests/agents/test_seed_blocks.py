@@ -1,10 +1,11 @@
 """Every seeded purpose draws from its own block: training's checks, the export's calibration and
 fine-tuning rollouts, the choices between models and the suites never share an episode seed."""
 
-from sonarfollow.agents import evaluate as ev
+from sonarfollow.evaluation import evaluate as ev
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
-from sonarfollow.agents import fidelity, teacher, train
+from sonarfollow.evaluation import fidelity
+from sonarfollow.training import teacher, train
 from sonarfollow.export import qat
 
 

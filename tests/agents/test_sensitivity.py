@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from sonarfollow.agents import sensitivity as sens
+from sonarfollow.evaluation import sensitivity as sens
 from sonarfollow.envs.config import SCENARIOS, ConfigError, load_env_config
 from sonarfollow.envs.robustness import off_ranges, robust_config, with_ranges
 from sonarfollow.envs.world import World, draw_randomization

@@ -16,8 +16,8 @@ from sonarfollow.export.actor import load_actor
 from sonarfollow.export.actor import DEFAULT_MODEL
 from sonarfollow.export.export import build_c_export
 from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
-from sonarfollow.agents.train import score
-from sonarfollow.jsonio import read_json
+from sonarfollow.evaluation.score import score
+from sonarfollow.common.jsonio import read_json
 
 pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
 

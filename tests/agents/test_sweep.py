@@ -16,8 +16,8 @@ import pytest
 import yaml
 
 from sonarfollow import cli
-from sonarfollow.agents import sweep as sw
-from sonarfollow.agents.train import train
+from sonarfollow.training import sweep as sw
+from sonarfollow.training.train import train
 from sonarfollow.envs.config import ConfigError, load_env_config
 
 TINY_TRIAL = {  # ~1-2 s of training per trial
@@ -80,7 +80,7 @@ def test_cli_names_the_bad_key(tmp_path, capsys):
 
 
 def test_objective_carries_model_selections_penalties():
-    from sonarfollow.agents.train import score
+    from sonarfollow.evaluation.score import score
 
     clean = {"in_beam_rms_m": 0.05, "track_err_median_m": 0.07, "in_band": 0.6, "collision_rate": 0.0, "lost_rate": 0.4, "dduty": 0.05, "energy_j": 40.0}
     crash = {**clean, "collision_rate": 0.2, "lost_rate": 0.5}

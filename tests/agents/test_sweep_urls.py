@@ -12,7 +12,7 @@ import sqlalchemy
 from sqlalchemy.engine import make_url
 
 from sonarfollow import cli
-from sonarfollow.agents import sweep as sw
+from sonarfollow.training import sweep as sw
 from tests.agents.conftest import postgres_server
 from tests.agents.test_sweep import write_sweep
 
@@ -180,7 +180,7 @@ def test_the_password_comes_from_the_url_pgpassword_or_pgpass_and_is_never_shown
     engine = sqlalchemy.create_engine(make_url(bare).set(drivername="postgresql+psycopg2", password=PASSWORD))
     assert sqlalchemy.inspect(engine).get_table_names() == []
     assert sweep("--storage", readme) == 0  # Optuna's engine, from the URL rendered for it, has the password
-    assert f"sweep auth: worker " in said[-1] and f" on postgresql://postgres:***@{host}:{port}/sweep_urls, 0/1" in said[-1]
+    assert "sweep auth: worker " in said[-1] and f" on postgresql://postgres:***@{host}:{port}/sweep_urls, 0/1" in said[-1]
     assert "studies" in sqlalchemy.inspect(engine).get_table_names()
     engine.dispose()
     # the URL from $SONARFOLLOW_SWEEP_STORAGE (the postgres:// alias), the password from $PGPASSWORD

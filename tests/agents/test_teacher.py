@@ -4,10 +4,10 @@ through the evaluation suite, cannot be exported, and its student is seeded."""
 import numpy as np
 import pytest
 
-from sonarfollow.agents import teacher as T
+from sonarfollow.training import teacher as T
 from sonarfollow.agents.asymmetric import PRIVILEGED
-from sonarfollow.agents.base import make_agent
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.agents.registry import make_agent
+from sonarfollow.evaluation.evaluate import run_episode
 from sonarfollow.agents.ppo import PolicyAgent, PrivilegedPolicyAgent
 from sonarfollow.envs.config import ConfigError, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
@@ -33,7 +33,7 @@ def test_a_widened_teacher_acts_as_its_initial_policy(rng):
     import torch
 
     from sonarfollow.agents.asymmetric import AsymmetricActorCriticPolicy
-    from sonarfollow.agents.vec_env import make_batched
+    from sonarfollow.training.vec_env import make_batched
 
     base = load_model(DEFAULT_MODEL)
     venv = make_batched(1, config=load_env_config(), privileged=True)
@@ -70,7 +70,7 @@ def test_a_widened_teacher_acts_as_its_initial_policy(rng):
 def test_the_teacher_reads_in_the_suite_what_it_read_in_training(teacher_zip):
     """The input the evaluation agent builds from (obs, info) equals the training envs'
     privileged observation, value for value, along one episode."""
-    from sonarfollow.agents.vec_env import BatchedVecEnv
+    from sonarfollow.training.vec_env import BatchedVecEnv
 
     env_cfg = load_env_config()
     agent = make_agent(str(teacher_zip), env_cfg)

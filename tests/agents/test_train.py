@@ -6,11 +6,11 @@ import numpy as np
 import yaml
 import pytest
 
-from sonarfollow.agents import train as tr
+from sonarfollow.training import train as tr
 from sonarfollow.export.actor import MAX_HIDDEN_LAYERS, MAX_WIDTH, ModelError, load_actor
 from sonarfollow.agents.ppo import PolicyAgent
 from sonarfollow.envs.config import ConfigError
-from sonarfollow.jsonio import read_json
+from sonarfollow.common.jsonio import read_json
 from tests.test_jsonio import strict_loads
 
 TINY = {
@@ -66,14 +66,16 @@ def test_the_periodic_evaluations_best_few_are_kept_as_candidates(tmp_path):
 
 
 def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path, short_env, monkeypatch):
-    real = tr.run_suite
+    from sonarfollow.evaluation import score as sc
+
+    real = sc.run_suite
     calls = []
 
     def spy(agent, env_cfg, seeds, *a, seed_base=None, robustness=False, **k):
         calls.append((seed_base, seeds, robustness, env_cfg.randomization.enabled))
         return real(agent, env_cfg, seeds, *a, seed_base=seed_base, robustness=robustness, **k)
 
-    monkeypatch.setattr(tr, "run_suite", spy)
+    monkeypatch.setattr(sc, "run_suite", spy)
     run = tr.train(overrides={**TINY, "env_config": short_env, "eval": {**TINY["eval"], "interval_steps": 256}},
                    runs_dir=tmp_path / "runs", final_eval=False, workers=1)
     meta = json.loads((run / "meta.json").read_text())
@@ -88,7 +90,7 @@ def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path,
     assert calls == [(tr.FINALIST_SEED_BASE, 1, rob, False) for _ in range(2) for rob in (False, True)]
     # the fresh scores decide, not the periodic ones: the second candidate made the better
     fresh = iter([0.0, 0.0, 1.0, 1.0])
-    monkeypatch.setattr(tr, "score", lambda summary: next(fresh))
+    monkeypatch.setattr(sc, "score", lambda summary: next(fresh))
     state = json.loads((run / "checkpoints" / "state.json").read_text())
     (first, _), (second, _) = state["candidates"]
     chosen = tr.choose_finalist(run, *tr.load_configs(None, {**TINY, "env_config": short_env}), state, workers=1)
@@ -128,7 +130,7 @@ def test_a_killed_run_resumes_with_its_candidates_files(tmp_path, short_env, mon
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
     """... on episode seeds of its own: SB3 reseeds the envs with the algorithm's seed when it
     builds or loads a model, which would replay the run's opening episodes after each resume."""
-    from sonarfollow.agents.vec_env import BatchedVecEnv
+    from sonarfollow.training.vec_env import BatchedVecEnv
 
     real_json, real_reset = tr.write_json, BatchedVecEnv.reset
     first_seeds = []  # of every reset of all the envs (learn() starts with one)
@@ -331,7 +333,7 @@ def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
 def test_two_multi_seed_jobs_started_in_the_same_second_keep_both_tables(tmp_path, monkeypatch):
     """Two ``train --seeds 0`` of one config started together: their run folders are
     ``…073915`` and ``…073915__2``, and so are their tables (each written only as a new file)."""
-    from sonarfollow.agents import evaluate as ev
+    from sonarfollow.evaluation import evaluate as ev
 
     def same_second(config=None, runs_dir="runs", configs=None, **kw):
         run = tr.new_run_dir(tmp_path, f"{tr.ENV_ID}__mine__{configs[0].seed}__20250101-073915")
@@ -422,7 +424,7 @@ def test_what_train_wrote_reloads_from_its_run_folder():
 def test_the_env_configs_strictness_is_unchanged():
     """Only the training config's sections are strict: the shared StrictModel (the env
     config's) still refuses unknown keys and takes what it took."""
-    from sonarfollow.config import StrictModel
+    from sonarfollow.common.config import StrictModel
     from sonarfollow.envs.config import load_env_config
 
     assert StrictModel.model_config["strict"] is False and StrictModel.model_config["extra"] == "forbid"

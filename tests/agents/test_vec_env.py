@@ -7,7 +7,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sonarfollow.agents.asymmetric import PrivilegedObservation
-from sonarfollow.agents.vec_env import BatchedVecEnv, SubprocBatchedVecEnv
+from sonarfollow.training.vec_env import BatchedVecEnv, SubprocBatchedVecEnv
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
@@ -66,8 +66,8 @@ def test_step_wait_without_step_async_is_an_error():
 
 
 def test_train_config_takes_vec_env_and_refuses_others():
-    from sonarfollow.agents.train import load_train_config
-    from sonarfollow.config import ConfigError
+    from sonarfollow.training.train import load_train_config
+    from sonarfollow.common.config import ConfigError
 
     assert load_train_config(None, {"vec_env": "batched"}).vec_env == "batched"
     with pytest.raises(ConfigError, match="vec_env"):

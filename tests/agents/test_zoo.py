@@ -3,22 +3,21 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
 
-from sonarfollow.jsonio import read_json
+from sonarfollow.common.jsonio import read_json
 
-ROOT = Path(__file__).resolve().parent.parent.parent
-ZOO_CONF = ROOT / "configs" / "zoo" / "ppo.yml"
+from sonarfollow.common.paths import CONFIG_DIR  # noqa: E402
+ZOO_CONF = CONFIG_DIR / "zoo" / "ppo.yml"
 
 
 def test_zoo_file_matches_the_training_config():
     """One set of PPO settings: the Zoo's file says what configs/train/ppo.yaml says."""
     import torch
 
-    from sonarfollow.agents.train import load_train_config, ppo_kwargs
+    from sonarfollow.training.train import load_train_config, ppo_kwargs
 
     zoo = yaml.safe_load(ZOO_CONF.read_text())["SonarFollow-v0"]
     cfg = load_train_config()

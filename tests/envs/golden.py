@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sonarfollow.common.config import config_path
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
 GOLDEN = Path(__file__).with_name("golden_trajectories.json")
@@ -105,7 +106,7 @@ def rollout_digest(name: str, steps: int = STEPS) -> dict:
     """The digest of case ``name`` and a few readable figures of its end."""
     config, overrides, scenario, seed = CASES[name]
     if config is not None:
-        config = str(Path(__file__).resolve().parents[2] / config)
+        config = str(config_path(config))
     env = SonarFollowEnv(config, overrides=overrides, scenario=scenario)
     h = hashlib.sha256()
     obs, info = env.reset(seed=seed)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
-from sonarfollow.envs.calibrate import Log, fit_spin, fit_step_response, simulate_log, to_yaml
+from sonarfollow.telemetry.calibrate import Log, fit_spin, fit_step_response, simulate_log, to_yaml
 from sonarfollow.envs.config import load_env_config
 
 TRUE = {"motor": {"back_emf_v_s_per_rad": 0.0195, "torque_constant_nm_per_a": 0.0195, "resistance_ohm": 4.2,

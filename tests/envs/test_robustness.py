@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from sonarfollow.agents.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE, run_suite
+from sonarfollow.evaluation.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE, run_suite
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE, robust_config
 from sonarfollow.envs.world import draw_randomization

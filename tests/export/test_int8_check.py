@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from sonarfollow.agents.int8_check import check, main, verdict
+from sonarfollow.evaluation.int8_check import check, main, verdict
 from sonarfollow.envs.config import ConfigError
 
 from .conftest import N_OBS, random_actor

@@ -91,7 +91,7 @@ def models(tmp_path_factory, sb3_model_path):
     import torch.nn as nn
 
     from sonarfollow.agents.asymmetric import AsymmetricActorCriticPolicy, PrivilegedObservation
-    from sonarfollow.agents.train import load_train_config, ppo_kwargs
+    from sonarfollow.training.train import load_train_config, ppo_kwargs
 
     d = tmp_path_factory.mktemp("kinds")
     out = {"shipped": A.DEFAULT_MODEL, "relu": sb3_model_path}

@@ -153,7 +153,7 @@ def test_qat_with_search_states_scores_its_no_echo_fixed_points(small_actor, spe
 def test_quantize_with_qat_keeps_the_variant_that_drives_best(small_actor, spec, env_cfg, monkeypatch):
     import sonarfollow.export.qat as qat_mod
     import sonarfollow.export.quantize as quant_mod
-    import sonarfollow.export.scale_search as search_mod
+    import sonarfollow.export.quantize as search_mod
 
     calib = spec.random_observations(200, 2)
     monkeypatch.setattr(quant_mod, "calibration_observations", lambda actor, env: calib)
@@ -198,7 +198,7 @@ def test_a_training_world_of_another_observation_is_refused_before_any_rollout(s
 
 
 def test_closed_loop_quality_counts_as_the_evaluation_does(env_cfg):
-    from sonarfollow.agents.evaluate import run_episode
+    from sonarfollow.evaluation.evaluate import run_episode
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
     short = load_env_config(overrides={"episode": {"duration_s": 4.0, "scenarios": ["cruise", "absent_then_appearing"]}})
@@ -262,7 +262,7 @@ def test_fake_quant_refuses_wrong_clip_points(small_actor, spec):
 
 
 def test_unknown_int8_agent_kind_is_refused(env_cfg):
-    from sonarfollow.agents.base import make_agent
+    from sonarfollow.agents.registry import make_agent
 
     with pytest.raises(ValueError, match="int8-qat"):
         make_agent("int8-fast:model.zip", env_cfg)
@@ -277,7 +277,7 @@ def short_env_yaml(tmp_path_factory):
 
 def test_export_and_int8_agent_share_the_qat_model(sb3_model_path, short_env_yaml, monkeypatch):
     import sonarfollow.export.qat as qat_mod
-    from sonarfollow.agents.base import make_agent
+    from sonarfollow.agents.registry import make_agent
     from sonarfollow.export.export import build_c_export
 
     monkeypatch.setattr(qat_mod, "QATConfig", lambda: TINY)  # the export's default config, tiny here

@@ -6,7 +6,7 @@ import pytest
 
 from sonarfollow.contract import PWM_MAX, ObservationSpec
 from sonarfollow.export.quantize import calibrate, calibration_observations, forward_int, quantize
-from sonarfollow.export.scale_search import search_clip_points
+from sonarfollow.export.quantize import search_clip_points
 
 
 def _duty_err(actor, q, obs):

@@ -3,7 +3,7 @@ timing (figures only: a timing is never asserted against a goal here)."""
 
 import pytest
 
-from sonarfollow.agents import firmware_agent
+from sonarfollow.evaluation import firmware_bench as firmware_agent
 from sonarfollow.envs import bench
 
 

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.evaluation.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent, FirmwareError, board_of_elf, ensure_harness
 from sonarfollow.contract import BOARDS, DEFAULT_BOARD
 from sonarfollow.envs.config import load_env_config

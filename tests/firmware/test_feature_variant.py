@@ -5,7 +5,7 @@ import numpy as np
 import torch
 import yaml
 
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.evaluation.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv

@@ -4,7 +4,7 @@ works from a process pool, one harness per worker."""
 
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode, run_suite
+from sonarfollow.evaluation.evaluate import run_episode, run_suite
 from sonarfollow.agents.firmware_agent import DEFAULT_ELF, FirmwareAgent, ensure_firmware, parse_summary
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv

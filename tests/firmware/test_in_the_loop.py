@@ -4,7 +4,7 @@ board of the contract (its own pins, driver and timers, read back by its own har
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.evaluation.evaluate import run_episode
 from sonarfollow.contract import BOARDS, InputState
 from sonarfollow.agents.firmware_agent import FirmwareAgent
 from sonarfollow.envs.config import load_env_config

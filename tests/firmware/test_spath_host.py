@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sonarfollow.agents.evaluate import EVAL_SEED_BASE
+from sonarfollow.evaluation.evaluate import EVAL_SEED_BASE
 from sonarfollow.agents.s_path import SPathAgent, triangulate
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.sonar_follow import SonarFollowEnv

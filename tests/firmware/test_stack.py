@@ -3,12 +3,12 @@ instruction and reports the gap no code ever wrote (``parse_summary``'s ``stack_
 
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode, write_results
+from sonarfollow.evaluation.evaluate import run_episode, write_results
 from sonarfollow.agents.firmware_agent import FirmwareAgent, FirmwareError, parse_summary, summarise_stats
 from sonarfollow.contract import UNO
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
-from sonarfollow.jsonio import read_json
+from sonarfollow.common.jsonio import read_json
 from tests.firmware.conftest import make_firmware, sram_of
 from tests.firmware.test_build import GOAL, _sizes
 

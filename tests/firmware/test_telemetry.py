@@ -10,9 +10,9 @@ import sys
 
 import pytest
 
-from sonarfollow.agents.evaluate import run_episode
+from sonarfollow.evaluation.evaluate import run_episode
 from sonarfollow.agents.firmware_agent import FirmwareAgent
-from sonarfollow.agents.telemetry import COLUMNS, SHIPPED_EXPORT, read_log, replay
+from sonarfollow.telemetry.monitor import COLUMNS, SHIPPED_EXPORT, read_log, replay
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.export.cgen import load_header_model, model_crc32
@@ -107,7 +107,7 @@ def test_a_gap_in_the_log_is_not_counted_as_proof(monitored_run, policy_export, 
     del rows[t[40]:t[42]]  # two lines lost on the wire
     cut = _write_log(rows, tmp_path / "cut.csv")
     res = replay(read_log(cut), load_header_model(header))
-    from sonarfollow.agents.telemetry import _resync_periods
+    from sonarfollow.telemetry.monitor import _resync_periods
 
     after = sum(1 for r in rows[t[40]:] if r["kind"] == "T" and r["mode"] == "0")  # driving periods after the gap
     assert res.ok and res.unverifiable == min(_resync_periods(q.inputs), after) and any("gap" in p for p in res.problems)

@@ -1,0 +1,1 @@
+"""C source generated from the contract: the firmware's shared headers (:mod:`.headers`)."""
