@@ -5,7 +5,8 @@ import dataclasses
 
 import pytest
 
-from sonarfollow.codegen import headers as contract
+from sonarfollow import contract
+from sonarfollow.codegen import headers as codegen
 from sonarfollow.contract import BOARDS, PWM_MAX, Pin
 
 
@@ -55,9 +56,9 @@ def test_unknown_board_is_named():
 
 
 def test_board_header_carries_the_driver_and_timers():
-    text = contract.render_board_header(BOARDS["hercules"], [])
+    text = codegen.render_board_header(BOARDS["hercules"], [])
     for line in ("#define SF_DRIVE SF_DRIVE_FWD_REV_EN", "#define SF_PIN_EN 6", "#define SF_PWM_CAP_TOP 792u",
                  "#define SF_PWM_REG_L OCR1A", "#define SF_ECHO_PCINT_VECT PCINT2_vect", "#define SF_CYCLE_TIMER 2"):
         assert line in text
     assert "SF_PIN_DIR_L" not in text
-    assert "#define SF_DRIVE SF_DRIVE_DIR_PWM" in contract.render_board_header(BOARDS["uno"], [])
+    assert "#define SF_DRIVE SF_DRIVE_DIR_PWM" in codegen.render_board_header(BOARDS["uno"], [])

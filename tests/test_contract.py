@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from sonarfollow.codegen import headers as contract
+from sonarfollow import contract
+from sonarfollow.codegen import headers as codegen
 from sonarfollow.contract import BOARDS, InputState, ObservationSpec, Pin
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
@@ -19,23 +20,23 @@ ASAN = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"
 
 
 def test_generated_headers_are_what_the_contract_makes():
-    assert contract.check() == [], "regenerate with: python -m sonarfollow.codegen --write"
+    assert codegen.check() == [], "regenerate with: python -m sonarfollow.codegen --write"
 
 
 def test_check_fails_loudly_on_a_hand_edit(tmp_path, monkeypatch):
     hdr = tmp_path / "sf_contract.h"
-    real = contract.headers()
-    monkeypatch.setattr(contract, "headers", lambda: {hdr: real[contract.GENERATED_DIR / "sf_contract.h"]})
-    hdr.write_text(real[contract.GENERATED_DIR / "sf_contract.h"].replace("SF_MAX_TICKS 5800u", "SF_MAX_TICKS 5801u"))
-    assert contract.check() != []
-    assert contract.write() == [hdr] and contract.check() == []
+    real = codegen.headers()
+    monkeypatch.setattr(codegen, "headers", lambda: {hdr: real[codegen.GENERATED_DIR / "sf_contract.h"]})
+    hdr.write_text(real[codegen.GENERATED_DIR / "sf_contract.h"].replace("SF_MAX_TICKS 5800u", "SF_MAX_TICKS 5801u"))
+    assert codegen.check() != []
+    assert codegen.write() == [hdr] and codegen.check() == []
 
 
 def test_firmware_build_refuses_stale_headers(tmp_path):
     """`make -C firmware` runs the check first: a stale header stops the build with its name."""
     from sonarfollow.agents.firmware_agent import FIRMWARE_DIR
 
-    target = contract.GENERATED_DIR / "sf_contract.h"
+    target = codegen.GENERATED_DIR / "sf_contract.h"
     original = target.read_text()
     try:
         target.write_text(original.replace("SF_CONTROL_PERIOD_MS 60u", "SF_CONTROL_PERIOD_MS 61u"))
@@ -48,7 +49,7 @@ def test_firmware_build_refuses_stale_headers(tmp_path):
 def test_every_shared_constant_comes_from_the_configs():
     cfg = load_env_config(overrides={"timing": {"control_period_s": 0.08, "physics_dt_s": 0.02},
                                      "sonar": {"max_range_m": 3.0}})
-    text = contract.render_contract_header(cfg)
+    text = codegen.render_contract_header(cfg)
     assert "#define SF_CONTROL_PERIOD_MS 80u" in text and "#define SF_SECOND_SONAR_MS 40u" in text
     assert "#define SF_MAX_TICKS 4350u" in text  # 3 m at 58 µs/cm in 4 µs ticks
 

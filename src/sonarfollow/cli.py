@@ -213,22 +213,25 @@ def check_models(args: argparse.Namespace) -> None:
             require_finished(path, args.allow_unfinished)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="sonarfollow", description=__doc__)
-    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    sub = p.add_subparsers(dest="command", required=True)
+def _add_job_commands(sub) -> None:
+    """The subcommands of the main job and its steps: run, train, evaluate, export, ship."""
+    r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")
+    r.add_argument("--config", default=None, help="run YAML (default configs/run/default.yaml)")
+    r.add_argument("--quick", action="store_true", help="tiny budgets: everything in a few minutes")
+    r.add_argument("--from-shipped", action="store_true", help="skip training: start from the shipped policy")
+    r.add_argument("--stage", default=None, help="run only this stage (baseline, train, evaluate, export, int8, firmware, loop)")
+    r.add_argument("--out", default=None, help="run folder (default runs/run__<config>[__quick])")
+    _model_flags(r, unfinished=False)  # the shipped policy (--from-shipped) or the models it trains
+    r.set_defaults(func=_run)
 
-    b = sub.add_parser("bench", help="env steps/s against the bare pymunk floor and Pendulum-v1")
-    b.add_argument("--steps", type=_count, default=5000)
-    b.add_argument("--repeats", type=_count, default=5)
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--one-process", action="store_true",
-                   help="leave out the batched env in two worker processes (time this process only)")
-    b.add_argument("--firmware", type=int, default=0, metavar="EPISODES",
-                   help="also time this many 30-s episodes of the firmware in the loop (median)")
-    b.add_argument("--suite-workers", type=int, nargs="*", default=[], metavar="N",
-                   help="also time the firmware agent's whole evaluation suite with each worker count")
-    b.set_defaults(func=_bench)
+    t = sub.add_parser("train", help="train PPO; writes a run folder under runs/")
+    t.add_argument("--config", default=None, help="training YAML (default configs/train/ppo.yaml)")
+    t.add_argument("--resume", default=None, metavar="RUN", help="continue a run folder from its checkpoint")
+    t.add_argument("--steps", type=_count, default=None, help="override total_timesteps")
+    t.add_argument("--seeds", default=None, help="train one run per seed (e.g. 0,1,2) and table them (mean, min, max)")
+    t.add_argument("--runs-dir", default="runs")
+    _model_flags(t, unfinished=False)  # --resume loads the run's checkpoint
+    t.set_defaults(func=_train)
 
     e = sub.add_parser("evaluate", help="run the fixed scenario suite and write metrics and plots")
     e.add_argument("--agent", default="s-path",
@@ -244,15 +247,6 @@ def build_parser() -> argparse.ArgumentParser:
     _model_flags(e)
     e.set_defaults(func=_evaluate)
 
-    t = sub.add_parser("train", help="train PPO; writes a run folder under runs/")
-    t.add_argument("--config", default=None, help="training YAML (default configs/train/ppo.yaml)")
-    t.add_argument("--resume", default=None, metavar="RUN", help="continue a run folder from its checkpoint")
-    t.add_argument("--steps", type=_count, default=None, help="override total_timesteps")
-    t.add_argument("--seeds", default=None, help="train one run per seed (e.g. 0,1,2) and table them (mean, min, max)")
-    t.add_argument("--runs-dir", default="runs")
-    _model_flags(t, unfinished=False)  # --resume loads the run's checkpoint
-    t.set_defaults(func=_train)
-
     x = sub.add_parser("export", help="quantise the policy to int8 C arrays (or --format onnx)")
     x.add_argument("--model", default=None, help="model .zip or run folder (default: the shipped policy)")
     x.add_argument("--out", required=True, help="output folder (e.g. firmware/src/generated)")
@@ -264,21 +258,14 @@ def build_parser() -> argparse.ArgumentParser:
     _model_flags(x)
     x.set_defaults(func=_export)
 
-    r = sub.add_parser("run", help="the whole job: baseline, train, evaluate, export, firmware in the loop, report")
-    r.add_argument("--config", default=None, help="run YAML (default configs/run/default.yaml)")
-    r.add_argument("--quick", action="store_true", help="tiny budgets: everything in a few minutes")
-    r.add_argument("--from-shipped", action="store_true", help="skip training: start from the shipped policy")
-    r.add_argument("--stage", default=None, help="run only this stage (baseline, train, evaluate, export, int8, firmware, loop)")
-    r.add_argument("--out", default=None, help="run folder (default runs/run__<config>[__quick])")
-    _model_flags(r, unfinished=False)  # the shipped policy (--from-shipped) or the models it trains
-    r.set_defaults(func=_run)
+    s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
+    s.add_argument("run", help="training run folder")
+    _model_flags(s)
+    s.set_defaults(func=_ship)
 
-    u = sub.add_parser("tune-s-path", help="tune the S-path baseline's free parameters on validation seeds")
-    u.add_argument("--seeds", type=int, default=3, help="validation seeds per scenario")
-    u.add_argument("--write", action="store_true", help="write the best into configs/agents/s_path.yaml")
-    u.add_argument("--env-config", default=None)
-    u.set_defaults(func=_tune_s_path)
 
+def _add_analysis_commands(sub) -> None:
+    """The subcommands of comparisons and studies: compare, int8-check, fidelity, sensitivity, teacher, tune-s-path, sweep."""
     c = sub.add_parser("compare", help="compare training configs' runs on validation seeds, nominal and randomised worlds")
     c.add_argument("groups", nargs="+", metavar="NAME=RUN[,RUN...]", help="a config's runs (folders or .zip)")
     c.add_argument("--seeds", type=int, default=20, help="validation seeds per scenario (default 20)")
@@ -335,10 +322,11 @@ def build_parser() -> argparse.ArgumentParser:
     _model_flags(h)
     h.set_defaults(func=_teacher)
 
-    s = sub.add_parser("ship", help="make a run's best model the shipped default policy")
-    s.add_argument("run", help="training run folder")
-    _model_flags(s)
-    s.set_defaults(func=_ship)
+    u = sub.add_parser("tune-s-path", help="tune the S-path baseline's free parameters on validation seeds")
+    u.add_argument("--seeds", type=int, default=3, help="validation seeds per scenario")
+    u.add_argument("--write", action="store_true", help="write the best into configs/agents/s_path.yaml")
+    u.add_argument("--env-config", default=None)
+    u.set_defaults(func=_tune_s_path)
 
     w = sub.add_parser("sweep", help="search training/env config keys on Optuna; workers may share a study")
     w.add_argument("--config", required=True, help="sweep YAML (configs/sweep/*.yaml)")
@@ -350,6 +338,21 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--best", default=None, metavar="YAML",
                    help="run no trial: write the best trial's config as a training YAML (and the results)")
     w.set_defaults(func=_sweep)
+
+
+def _add_tool_commands(sub) -> None:
+    """The subcommands of tools: bench, and the robot's serial line (monitor, replay)."""
+    b = sub.add_parser("bench", help="env steps/s against the bare pymunk floor and Pendulum-v1")
+    b.add_argument("--steps", type=_count, default=5000)
+    b.add_argument("--repeats", type=_count, default=5)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--one-process", action="store_true",
+                   help="leave out the batched env in two worker processes (time this process only)")
+    b.add_argument("--firmware", type=int, default=0, metavar="EPISODES",
+                   help="also time this many 30-s episodes of the firmware in the loop (median)")
+    b.add_argument("--suite-workers", type=int, nargs="*", default=[], metavar="N",
+                   help="also time the firmware agent's whole evaluation suite with each worker count")
+    b.set_defaults(func=_bench)
 
     m = sub.add_parser("monitor", help="live view of the robot's telemetry over its serial line, logged to CSV")
     m.add_argument("--port", required=True, help="serial port, e.g. /dev/ttyACM0 (Uno) or /dev/ttyUSB0 (FTDI)")
@@ -368,6 +371,15 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--plot", default=None, help="plot file (default: the log's name with .png)")
     _model_flags(y)
     y.set_defaults(func=_replay)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="sonarfollow", description=__doc__)
+    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = p.add_subparsers(dest="command", required=True)
+    _add_job_commands(sub)
+    _add_analysis_commands(sub)
+    _add_tool_commands(sub)
     return p
 
 

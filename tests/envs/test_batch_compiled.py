@@ -125,8 +125,8 @@ def test_compiled_batch_falls_back_per_env_and_refuses_bad_input(monkeypatch):
         step(envs, acts, mask, np.zeros((2, 12), np.float32), consts)
     with pytest.raises(TypeError, match="action 0 must be a list"):
         step(envs, [(0.1, 0.1)] * 3, mask, venv._obs, consts)
-    with pytest.raises(ValueError, match="bad source"):
-        step(envs, acts, mask, venv._obs, (*consts[:-1], ((7, 0, 1.0),)))
+    with pytest.raises(ValueError, match="bad term"):
+        step(envs, acts, mask, venv._obs, (*consts[:-1], ((1.0, ((7, 0, 1),)),)))
     fresh = SonarFollowVectorEnv(2)
     with pytest.raises(RuntimeError, match="call reset"):
         fresh.step_each(np.zeros((2, 2)))

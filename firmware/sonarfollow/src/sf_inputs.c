@@ -1,4 +1,4 @@
-/* The integer state machine behind the policy's inputs (sonarfollow/contract.py InputState). */
+/* The integer state machine behind the policy's inputs (sonarfollow/contract/features.py InputState). */
 #include "sf_inputs.h"
 
 void sf_inputs_reset(sf_inputs_t *st, uint16_t max_ticks)

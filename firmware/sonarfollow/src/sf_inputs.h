@@ -1,8 +1,8 @@
 /* The policy's inputs: what the firmware remembers between periods and the int16 input vector
- * built from it, exactly as sonarfollow/contract.py (InputState, ObservationSpec) defines them.
- * Which features, in which order and with which gains comes from the policy header's
+ * built from it, exactly as sonarfollow/contract/features.py (InputState, ObservationSpec) defines
+ * them. Which features, in which order and with which gains comes from the policy header's
  * SF_OBS_FEATURES X-macro (generated from the contract at export); each feature kind's C
- * computation is one SF_FEAT_<KIND> macro below. */
+ * computation is one SF_FEAT_<KIND> macro of generated/sf_features.h (python -m sonarfollow.codegen). */
 #ifndef SF_INPUTS_H
 #define SF_INPUTS_H
 
@@ -32,11 +32,9 @@ void sf_inputs_reset(sf_inputs_t *st, uint16_t max_ticks);
 /* One period's readings: ticks in 1..max_ticks are echoes, anything else (0 = none) is not. */
 void sf_inputs_push(sf_inputs_t *st, uint16_t ticks_l, uint16_t ticks_r, uint16_t max_ticks);
 
-/* The feature kinds: (state, previous PWM command, side, lag, raw_max, gain) -> int16 input */
-#define SF_FEAT_RANGE(st, prev, side, lag, raw_max, gain) ((int16_t)(st)->hist[2u * (lag) + (side)])
-#define SF_FEAT_PREV_DUTY(st, prev, side, lag, raw_max, gain) ((int16_t)((int16_t)(prev)[side] * (int16_t)(gain)))
-#define SF_FEAT_SINCE_ECHO(st, prev, side, lag, raw_max, gain) ((int16_t)((int16_t)(st)->since[side] * (int16_t)(gain)))
-#define SF_FEAT_LAST_RANGE(st, prev, side, lag, raw_max, gain) ((int16_t)(st)->last[side])
+/* The feature kinds: (state, previous PWM command, side, lag, raw_max, gain) -> int16 input, one
+ * SF_FEAT_<KIND> macro each, generated from the contract's FeatureKind objects */
+#include "generated/sf_features.h"
 
 #ifdef __cplusplus
 }

@@ -260,15 +260,20 @@ def batch_infos(infos: list[dict], num_envs: int) -> dict[str, Any] | None:
 
 
 def _uniform_infos(infos: list[dict], keys: tuple, num_envs: int) -> dict[str, Any] | None:
-    """:func:`batch_infos` of infos that all have ``keys``, in that order."""
+    """:func:`batch_infos` of infos that all have ``keys``, in that order. Per key the values'
+    types are looked at once (``set(map(type, ...))``), not value by value, and the values are
+    read as columns (one ``zip`` over the dicts, not one lookup per key and env): this is what
+    ``gymnasium.make_vec(...).step`` pays per step on top of the physics."""
     out: dict[str, Any] = {}
-    for key in keys:
-        values = [info[key] for info in infos]
+    ones = np.ones(num_envs, dtype=np.bool_)
+    columns = zip(*[info.values() for info in infos])  # the infos' keys are in the same order
+    for key, values in zip(keys, columns):
+        kinds = set(map(type, values))
         first = values[0]
         if key == "final_obs":
             array = np.fromiter(values, dtype=object, count=num_envs)
-        elif isinstance(first, dict) or any(isinstance(v, dict) for v in values):
-            if not all(isinstance(v, dict) for v in values):
+        elif dict in kinds or any(issubclass(k, dict) for k in kinds):
+            if not all(issubclass(k, dict) for k in kinds):
                 return None
             array = batch_infos(values, num_envs)
             if array is None:
@@ -282,5 +287,5 @@ def _uniform_infos(infos: list[dict], keys: tuple, num_envs: int) -> dict[str, A
                 array[i] = v
         else:  # one object each, never unpacked (fromiter stores the items themselves)
             array = np.fromiter(values, dtype=object, count=num_envs)
-        out[key], out[f"_{key}"] = array, np.ones(num_envs, dtype=np.bool_)
+        out[key], out[f"_{key}"] = array, ones.copy()
     return out

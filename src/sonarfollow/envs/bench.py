@@ -10,9 +10,12 @@ Gymnasium's Pendulum-v1 measured in the same run; optionally the firmware in the
 
 Each figure is the median over ``repeats`` timed blocks, interleaved so that drift of a shared
 machine hits all alike; ratios are of the medians.
-* ``batched xN`` — :class:`~sonarfollow.envs.batch.SonarFollowVectorEnv` with N envs in this
-  process: aggregate env steps/s (N per call) and the wall time per env step; the time of one
-  batched call is N times that.
+* ``batched xN`` — what a user's ``gymnasium.make_vec("SonarFollow-v0", num_envs=N,
+  vectorization_mode="vector_entry_point")`` gives (:class:`~sonarfollow.envs.batch.SonarFollowVectorEnv`,
+  its ``step`` with Gymnasium's dict infos), N envs in this process: aggregate env steps/s (N per
+  call) and the wall time per env step; the time of one batched call is N times that.
+  ``list infos`` is the same batch's ``step_each`` (the infos as the single env's dicts, what the
+  stable-baselines3 adapter steps): the difference is the price of Gymnasium's info arrays.
 * ``batched xN in 2 proc`` — two worker processes (started once, before the timing), each with
   its own batch of N/2 envs, released together by a barrier: the aggregate is all the env
   steps of both over the wall time from the release to the last one's end (what a training job
@@ -35,12 +38,17 @@ from typing import Callable
 import gymnasium as gym
 import numpy as np
 
-from sonarfollow.envs import ENV_ID, core
-from sonarfollow.envs.batch import SonarFollowVectorEnv
+from sonarfollow.envs import ENV_ID, core, register_envs
 from sonarfollow.envs.sonar import RAY_FILTER
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
 YARDSTICK = "Pendulum-v1"
+
+
+def make_vec(num_envs: int):
+    """The batched env as a user builds it: through Gymnasium's registry."""
+    register_envs()
+    return gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point")
 
 
 def _time_env(env, steps: int, seed: int) -> float:
@@ -76,16 +84,17 @@ def _time_floor(steps: int, seed: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def _time_vector(venv, steps: int, seed: int) -> float:
+def _time_vector(venv, steps: int, seed: int, list_infos: bool = False) -> float:
     """Aggregate env steps per second of a batched env (``num_envs`` env steps per call) under
-    random actions; ``steps`` env steps in all (at least one call)."""
+    random actions; ``steps`` env steps in all (at least one call): its public ``step``, or
+    ``step_each`` with ``list_infos``."""
     n = venv.num_envs
     calls = max(1, steps // n)
     space = venv.single_action_space
     rng = np.random.default_rng(seed)
     actions = rng.uniform(space.low, space.high, (calls, n, *space.shape)).astype(space.dtype)
     venv.reset(seed=seed)
-    step = venv.step_each  # autoreset inside; the list infos (what the SB3 adapter uses)
+    step = venv.unwrapped.step_each if list_infos else venv.step  # autoreset inside
     t0 = time.perf_counter()
     for a in actions:
         step(a)
@@ -111,7 +120,7 @@ def _worker_block(args: tuple[int, int]) -> tuple[float, float, int]:
     """One timed block in a worker: (start, end, env steps); starts when every worker is ready."""
     steps, seed = args
     if "venv" not in _worker:
-        _worker["venv"] = SonarFollowVectorEnv(_worker["num_envs"])
+        _worker["venv"] = make_vec(_worker["num_envs"])
     venv = _worker["venv"]
     n = venv.num_envs
     calls = max(1, steps // n)
@@ -121,7 +130,7 @@ def _worker_block(args: tuple[int, int]) -> tuple[float, float, int]:
     _worker["barrier"].wait(timeout=BARRIER_TIMEOUT_S)  # a worker that died breaks it for the other
     t0 = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process of the machine
     for a in actions:
-        venv.step_each(a)
+        venv.step(a)
     return t0, time.perf_counter(), calls * n
 
 
@@ -159,8 +168,9 @@ def _batched_candidates(processes: bool = True) -> tuple[dict[str, Callable[[int
     aggregate env steps per second (every sub-env's step counted), and what to close after."""
     out: dict[str, Callable[[int, int], float]] = {}
     for n in BATCH_SIZES:
-        venv = SonarFollowVectorEnv(n)
+        venv = make_vec(n)
         out[f"batched x{n}"] = lambda steps, seed, venv=venv: _time_vector(venv, steps, seed)
+    out[f"batched x{n}, list infos"] = lambda steps, seed, venv=venv: _time_vector(venv, steps, seed, list_infos=True)
     closers = []
     if processes:
         n = BATCH_SIZES[-1]
@@ -209,13 +219,13 @@ def main(steps: int, repeats: int, seed: int, processes: bool = True) -> dict[st
     for name, v in med.items():
         extra = ""
         if name.startswith("batched x") and "proc" not in name:
-            n = int(name.removeprefix("batched x"))
+            n = int(name.removeprefix("batched x").split(",")[0])
             extra = f"   ({1e6 * n / v:8.1f} µs per batched call of {n})"
         elif "proc" in name:
             extra = "   (aggregate of both processes, wall time)"
-        print(f"  {name:22s} {v:10.0f} steps/s   {1e6 / v:7.1f} µs/step   {v / yard:6.3f} x {YARDSTICK}{extra}")
+        print(f"  {name:25s} {v:10.0f} steps/s   {1e6 / v:7.1f} µs/step   {v / yard:6.3f} x {YARDSTICK}{extra}")
     print(f"  gym.make / floor cost ratio: {med['floor'] / med['gym.make']:.2f}x  (goal <= 2x)")
-    best = max(v for name, v in med.items() if name.startswith("batched"))
+    best = max(v for name, v in med.items() if name.startswith("batched") and "list infos" not in name)
     print(f"  goals (issue 15): gym.make >= 0.5 x {YARDSTICK}: {med['gym.make'] / yard:.3f}; "
           f"batched >= 100,000 env steps/s aggregate: {best:,.0f}")
     return med

@@ -133,6 +133,9 @@ class Pipeline:
         self.state = read_json(self.state_path) if self.state_path.exists() else {}
         self.source_root = PACKAGE_DIR
         """Where the sources in STAGE_SOURCES are read from (the package itself; the firmware's are absolute)."""
+        self.env_json = self.env_cfg.model_dump(mode="json")
+        self.export_dir = self.dir / "export"
+        self.fw_dir = self.dir / "firmware"
         self.stages = self._stages()
 
     @staticmethod
@@ -166,157 +169,158 @@ class Pipeline:
         return self.dir / "train" / "best_model.zip"
 
     # -- the stages ---------------------------------------------------------------------------
+    def _sources(self, stage: str) -> list:
+        """(name, digest) of each source a stage's result depends on (STAGE_SOURCES)."""
+        return [(p if isinstance(p, str) else shown(p), _hash(self.source_root / p)) for p in STAGE_SOURCES[stage]]
+
     def _stages(self) -> list[Stage]:
-        env_json = self.env_cfg.model_dump(mode="json")
-        src = lambda name: [(p if isinstance(p, str) else shown(p), _hash(self.source_root / p))  # noqa: E731
-                             for p in STAGE_SOURCES[name]]
-        export_dir = self.dir / "export"
-        fw_dir = self.dir / "firmware"
-
-        def baseline():
-            return self._eval("s-path", "s-path")
-
-        def baseline_source():
-            return self._eval(f"s-path:{SOURCE_S_PATH}", "s-path-source")
-
-        def oracle():
-            return self._eval("oracle", "oracle")
-
-        def train():
-            from sonarfollow.training.train import load_configs, train as do_train
-
-            overrides = self.cfg.quick.train if self.quick else {}
-            if self.cfg.env_config or self.quick:
-                env_yaml = self.dir / "env_override.yaml"
-                env_yaml.write_text(yaml.safe_dump(env_json))
-                overrides = deep_merge(overrides, {"env_config": str(env_yaml)})
-            # every seed's configs read once, before any work: a bad one fails here, and files edited
-            # while the stage runs do not reach its later seeds
-            configs = {seed: load_configs(self.train_cfg_path, deep_merge(overrides, {"seed": seed}))
-                       for seed in self.cfg.train_seeds}
-            runs = {}
-            for seed in self.cfg.train_seeds:
-                tmp = self.dir / "train.partial"
-                shutil.rmtree(tmp, ignore_errors=True)
-                run_dir = do_train(self.train_cfg_path, runs_dir=tmp, final_eval=False, configs=configs[seed])
-                final = self.dir / "train_runs" / f"seed{seed}"
-                shutil.rmtree(final, ignore_errors=True)
-                final.parent.mkdir(exist_ok=True)
-                run_dir.rename(final)
-                shutil.rmtree(tmp, ignore_errors=True)
-                meta = read_json(final / "meta.json")
-                runs[seed] = {"train_seconds": meta["train_seconds"], "steps": meta["steps"], "curve": meta["curve"],
-                              "best_step": meta.get("best_step"), "best_score": meta.get("best_score"),
-                              "run": str(final)}
-            # the best on its validation score goes on (never the suite's figures)
-            chosen = max(runs, key=lambda k: runs[k]["best_score"] if runs[k]["best_score"] is not None else -math.inf)
-            link = self.dir / "train"
-            if link.is_symlink() or link.exists():
-                link.unlink() if link.is_symlink() else shutil.rmtree(link)
-            link.symlink_to(Path("train_runs") / f"seed{chosen}")
-            return {**runs[chosen], "chosen_seed": chosen, "seeds": {str(k): v for k, v in runs.items()}}
-
-        def evaluate_float():
-            return self._eval(str(self.model), "ppo-float")
-
-        def export():
-            from sonarfollow.export.export import export_c
-
-            meta = export_c(self.model, export_dir, self._path(self.cfg.env_config) if self.cfg.env_config else None,
-                            qat=self.cfg.qat)
-            return {k: meta[k] for k in ("sizes", "flash_bytes", "sram_bytes", "error_rollouts", "error_random",
-                                         "model_sha256")}
-
-        def exported():
-            """The model the export stage wrote, read back from its header (what is flashed), not
-            quantised again."""
-            from sonarfollow.export.cgen import load_header_model
-
-            return {"kernel": "c", "quant_model": load_header_model(export_dir / "sf_policy_data.h")}
-
-        def evaluate_int8():
-            return self._eval(f"int8:{self.model}", "int8-host", **exported())
-
-        def every_seed():
-            """The suite for every training seed's model, float and int8 (the chosen one's
-            figures are the evaluate and int8 stages'). The other seeds are not exported: their
-            int8 model is the export's own quantisation (``quantize_model``) held in memory, the
-            model a header of theirs would hold."""
-            chosen = self.state["train"]["result"]["chosen_seed"]
-            out = {str(chosen): {"float": self.state["evaluate"]["result"]["overall"],
-                                 "int8": self.state["int8"]["result"]["overall"]}}
-            for seed in self.cfg.train_seeds:
-                if seed == chosen:
-                    continue
-                model = self.dir / "train_runs" / f"seed{seed}" / "best_model.zip"
-                out[str(seed)] = {"float": self._eval(str(model), f"seed{seed}/ppo-float")["overall"],
-                                  "int8": self._eval(f"int8:{model}", f"seed{seed}/int8-host", kernel="c",
-                                                     qat=self.cfg.qat)["overall"]}
-            return {"chosen_seed": chosen, "per_seed": out}
-
-        def firmware():
-            res = {}
-            for ctrl in ("policy", "spath"):
-                build = fw_dir / ctrl
-                args = ["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}", f"CONTROLLER={ctrl}",
-                        f"PYTHON={sys.executable}"]  # the contract check runs in this very Python
-                if ctrl == "policy":
-                    args.append(f"POLICY={export_dir / 'sf_policy_data.h'}")
-                p = subprocess.run(args, capture_output=True, text=True)
-                if p.returncode != 0:
-                    out = (p.stdout[-1500:] + p.stderr[-1500:]).strip()
-                    why = next((l for l in reversed(out.splitlines()) if l and not l.startswith("make")), "no output")
-                    raise StageError(f"firmware build ({ctrl}) failed: {why}\n{out}")
-                line = [l for l in p.stdout.splitlines() if "static SRAM" in l][-1]
-                flash, sram = int(line.split("flash ")[1].split()[0]), int(line.split("SRAM ")[1].split()[0])
-                res[ctrl] = {"flash_bytes": flash, "sram_bytes": sram, "elf": str(build / "sonarfollow.elf")}
-            return res
-
-        def robustness():
-            """Every controller again, in seeded randomised worlds (the robustness suite)."""
-            elf = fw_dir / "policy" / "sonarfollow.elf"
-            out = {}
-            for key, spec, kw in (("baseline", "s-path", {}), ("oracle", "oracle", {}), ("evaluate", str(self.model), {}),
-                                  ("int8", f"int8:{self.model}", exported()), ("loop", "firmware", {"elf": str(elf)})):
-                out[key] = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["overall"]
-            return out
-
-        def in_the_loop():
-            elf = fw_dir / "policy" / "sonarfollow.elf"
-            return self._eval("firmware", "firmware", elf=str(elf))
-
+        """The stages in order: name, title, what the result depends on, the work, its outputs."""
+        env, seeds, src = self.env_json, self.seeds, self._sources
+        header, elf = self.export_dir / "sf_policy_data.h", self.fw_dir / "policy" / "sonarfollow.elf"
+        metrics = lambda label: lambda: [self.dir / "eval" / label / "metrics.json"]  # noqa: E731
+        trained = (lambda: {"shipped": str(self.model)}) if self.from_shipped else self._run_train
         return [
-            Stage("baseline", "evaluate the S-path baseline", lambda: [env_json, self.seeds, *src("baseline")], baseline,
-                  lambda: [self.dir / "eval" / "s-path" / "metrics.json"]),
+            Stage("baseline", "evaluate the S-path baseline", lambda: [env, seeds, *src("baseline")],
+                  self._run_baseline, metrics("s-path")),
             Stage("baseline-source", "evaluate the S-path with the source's parameters",
-                  lambda: [env_json, self.seeds, *src("baseline")], baseline_source,
-                  lambda: [self.dir / "eval" / "s-path-source" / "metrics.json"]),
-            Stage("oracle", "evaluate the privileged oracle", lambda: [env_json, self.seeds, *src("oracle")], oracle,
-                  lambda: [self.dir / "eval" / "oracle" / "metrics.json"]),
-            Stage("train", "train PPO", lambda: ["shipped" if self.from_shipped else self.train_cfg_path, env_json, self.quick,
-                                                  list(self.cfg.train_seeds), *([] if self.from_shipped else src("train"))],
-                  (lambda: {"shipped": str(self.model)}) if self.from_shipped else train, lambda: [self.model]),
-            Stage("evaluate", "evaluate the float policy", lambda: [self.model, env_json, self.seeds, *src("evaluate")], evaluate_float,
-                  lambda: [self.dir / "eval" / "ppo-float" / "metrics.json"]),
-            Stage("export", "quantise to int8 and export C", lambda: [self.model, env_json, self.cfg.qat, *src("export")], export,
-                  lambda: [export_dir / "sf_policy_data.h"]),
+                  lambda: [env, seeds, *src("baseline")], self._run_baseline_source, metrics("s-path-source")),
+            Stage("oracle", "evaluate the privileged oracle", lambda: [env, seeds, *src("oracle")], self._run_oracle,
+                  metrics("oracle")),
+            Stage("train", "train PPO", lambda: ["shipped" if self.from_shipped else self.train_cfg_path, env, self.quick,
+                                                list(self.cfg.train_seeds),
+                                                *([] if self.from_shipped else src("train"))],
+                  trained, lambda: [self.model]),
+            Stage("evaluate", "evaluate the float policy", lambda: [self.model, env, seeds, *src("evaluate")],
+                  self._run_evaluate_float, metrics("ppo-float")),
+            Stage("export", "quantise to int8 and export C", lambda: [self.model, env, self.cfg.qat, *src("export")],
+                  self._run_export, lambda: [header]),
             Stage("int8", "evaluate the exported int8 model through the C kernel",
-                  lambda: [export_dir / "sf_policy_data.h", env_json, self.seeds, *src("int8")], evaluate_int8,
-                  lambda: [self.dir / "eval" / "int8-host" / "metrics.json"]),
+                  lambda: [header, env, seeds, *src("int8")], self._run_evaluate_int8, metrics("int8-host")),
             *([] if self.from_shipped else [
                 Stage("seeds", "evaluate every training seed (float and int8)",
-                      lambda: [self.dir / "train_runs", env_json, self.seeds, self.cfg.qat, *src("seeds")], every_seed,
+                      lambda: [self.dir / "train_runs", env, seeds, self.cfg.qat, *src("seeds")], self._run_every_seed,
                       lambda: [self.dir / "train_runs"])]),
-            Stage("firmware", "build the firmware", lambda: [export_dir / "sf_policy_data.h", *src("firmware")],
-                  firmware, lambda: [fw_dir / "policy" / "sonarfollow.elf"]),
-            Stage("loop", "firmware binary in the loop (simavr)", lambda: [fw_dir / "policy" / "sonarfollow.elf", env_json, self.seeds,
-                                                                          *src("loop")], in_the_loop,
-                  lambda: [self.dir / "eval" / "firmware" / "metrics.json"]),
+            Stage("firmware", "build the firmware", lambda: [header, *src("firmware")], self._run_firmware,
+                  lambda: [elf]),
+            Stage("loop", "firmware binary in the loop (simavr)", lambda: [elf, env, seeds, *src("loop")],
+                  self._run_in_the_loop, metrics("firmware")),
             Stage("robustness", "every controller in randomised worlds (the robustness suite)",
-                  lambda: [self.model, export_dir / "sf_policy_data.h", fw_dir / "policy" / "sonarfollow.elf", env_json,
-                          self.seeds, *src("robustness")],
-                  robustness, lambda: [self.dir / "eval" / "robustness"]),
+                  lambda: [self.model, header, elf, env, seeds, *src("robustness")], self._run_robustness,
+                  lambda: [self.dir / "eval" / "robustness"]),
         ]
+
+    # -- the stages' work ---------------------------------------------------------------------
+    def _run_baseline(self) -> dict:
+        return self._eval("s-path", "s-path")
+
+    def _run_baseline_source(self) -> dict:
+        return self._eval(f"s-path:{SOURCE_S_PATH}", "s-path-source")
+
+    def _run_oracle(self) -> dict:
+        return self._eval("oracle", "oracle")
+
+    def _run_train(self) -> dict:
+        from sonarfollow.training.train import load_configs, train as do_train
+
+        overrides = self.cfg.quick.train if self.quick else {}
+        if self.cfg.env_config or self.quick:
+            env_yaml = self.dir / "env_override.yaml"
+            env_yaml.write_text(yaml.safe_dump(self.env_json))
+            overrides = deep_merge(overrides, {"env_config": str(env_yaml)})
+        # every seed's configs read once, before any work: a bad one fails here, and files edited
+        # while the stage runs do not reach its later seeds
+        configs = {seed: load_configs(self.train_cfg_path, deep_merge(overrides, {"seed": seed}))
+                   for seed in self.cfg.train_seeds}
+        runs = {}
+        for seed in self.cfg.train_seeds:
+            tmp = self.dir / "train.partial"
+            shutil.rmtree(tmp, ignore_errors=True)
+            run_dir = do_train(self.train_cfg_path, runs_dir=tmp, final_eval=False, configs=configs[seed])
+            final = self.dir / "train_runs" / f"seed{seed}"
+            shutil.rmtree(final, ignore_errors=True)
+            final.parent.mkdir(exist_ok=True)
+            run_dir.rename(final)
+            shutil.rmtree(tmp, ignore_errors=True)
+            meta = read_json(final / "meta.json")
+            runs[seed] = {"train_seconds": meta["train_seconds"], "steps": meta["steps"], "curve": meta["curve"],
+                          "best_step": meta.get("best_step"), "best_score": meta.get("best_score"),
+                          "run": str(final)}
+        # the best on its validation score goes on (never the suite's figures)
+        chosen = max(runs, key=lambda k: runs[k]["best_score"] if runs[k]["best_score"] is not None else -math.inf)
+        link = self.dir / "train"
+        if link.is_symlink() or link.exists():
+            link.unlink() if link.is_symlink() else shutil.rmtree(link)
+        link.symlink_to(Path("train_runs") / f"seed{chosen}")
+        return {**runs[chosen], "chosen_seed": chosen, "seeds": {str(k): v for k, v in runs.items()}}
+
+    def _run_evaluate_float(self) -> dict:
+        return self._eval(str(self.model), "ppo-float")
+
+    def _run_export(self) -> dict:
+        from sonarfollow.export.export import export_c
+
+        meta = export_c(self.model, self.export_dir, self._path(self.cfg.env_config) if self.cfg.env_config else None,
+                        qat=self.cfg.qat)
+        return {k: meta[k] for k in ("sizes", "flash_bytes", "sram_bytes", "error_rollouts", "error_random",
+                                     "model_sha256")}
+
+    def _run_exported(self) -> dict:
+        """The model the export stage wrote, read back from its header (what is flashed), not
+        quantised again."""
+        from sonarfollow.export.cgen import load_header_model
+
+        return {"kernel": "c", "quant_model": load_header_model(self.export_dir / "sf_policy_data.h")}
+
+    def _run_evaluate_int8(self) -> dict:
+        return self._eval(f"int8:{self.model}", "int8-host", **self._run_exported())
+
+    def _run_every_seed(self) -> dict:
+        """The suite for every training seed's model, float and int8 (the chosen one's
+        figures are the evaluate and int8 stages'). The other seeds are not exported: their
+        int8 model is the export's own quantisation (``quantize_model``) held in memory, the
+        model a header of theirs would hold."""
+        chosen = self.state["train"]["result"]["chosen_seed"]
+        out = {str(chosen): {"float": self.state["evaluate"]["result"]["overall"],
+                             "int8": self.state["int8"]["result"]["overall"]}}
+        for seed in self.cfg.train_seeds:
+            if seed == chosen:
+                continue
+            model = self.dir / "train_runs" / f"seed{seed}" / "best_model.zip"
+            out[str(seed)] = {"float": self._eval(str(model), f"seed{seed}/ppo-float")["overall"],
+                              "int8": self._eval(f"int8:{model}", f"seed{seed}/int8-host", kernel="c",
+                                                 qat=self.cfg.qat)["overall"]}
+        return {"chosen_seed": chosen, "per_seed": out}
+
+    def _run_firmware(self) -> dict:
+        res = {}
+        for ctrl in ("policy", "spath"):
+            build = self.fw_dir / ctrl
+            args = ["make", "-C", str(FIRMWARE_DIR), f"BUILD={build}", f"CONTROLLER={ctrl}",
+                    f"PYTHON={sys.executable}"]  # the contract check runs in this very Python
+            if ctrl == "policy":
+                args.append(f"POLICY={self.export_dir / 'sf_policy_data.h'}")
+            p = subprocess.run(args, capture_output=True, text=True)
+            if p.returncode != 0:
+                out = (p.stdout[-1500:] + p.stderr[-1500:]).strip()
+                why = next((l for l in reversed(out.splitlines()) if l and not l.startswith("make")), "no output")
+                raise StageError(f"firmware build ({ctrl}) failed: {why}\n{out}")
+            line = [l for l in p.stdout.splitlines() if "static SRAM" in l][-1]
+            flash, sram = int(line.split("flash ")[1].split()[0]), int(line.split("SRAM ")[1].split()[0])
+            res[ctrl] = {"flash_bytes": flash, "sram_bytes": sram, "elf": str(build / "sonarfollow.elf")}
+        return res
+
+    def _run_robustness(self) -> dict:
+        """Every controller again, in seeded randomised worlds (the robustness suite)."""
+        elf = self.fw_dir / "policy" / "sonarfollow.elf"
+        out = {}
+        for key, spec, kw in (("baseline", "s-path", {}), ("oracle", "oracle", {}), ("evaluate", str(self.model), {}),
+                              ("int8", f"int8:{self.model}", self._run_exported()), ("loop", "firmware", {"elf": str(elf)})):
+            out[key] = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["overall"]
+        return out
+
+    def _run_in_the_loop(self) -> dict:
+        elf = self.fw_dir / "policy" / "sonarfollow.elf"
+        return self._eval("firmware", "firmware", elf=str(elf))
 
     # -- running ------------------------------------------------------------------------------
     def command(self, stage: str | None = None) -> str:

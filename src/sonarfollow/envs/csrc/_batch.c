@@ -46,9 +46,11 @@ static PyObject *KEYS[K_COUNT];
 typedef struct {
     double w[7], d_safe, band, gap_scale, half_cone, search_v, search_w;
     long max_ticks, history, memory;
-    Py_ssize_t n_plan;
-    int plan_src[64], plan_idx[64];
+    Py_ssize_t n_plan, n_terms;
     double plan_div[64];
+    int plan_first[64], plan_count[64];     /* feature j sums terms plan_first[j] .. + plan_count[j] */
+    int term_src[256], term_idx[256];
+    double term_coef[256];
 } Consts;
 
 /* d[key], borrowed; NULL with a KeyError naming it (what AttributeError the Python would raise) */
@@ -139,19 +141,24 @@ static int push_inputs(PyObject *idict, const Consts *c, const long ticks[2]) {
     return 0;
 }
 
-/* InputState.observation's plan, written into a float32 row */
+/* InputState.observation's plan, written into a float32 row: per feature the sum of its terms
+ * (coef * source[index], left to right from the first: a previous duty of -0.0 stays -0.0) / its
+ * divisor (features._terms_sum) */
 static int write_obs(PyObject *idict, const Consts *c, float *row) {
     PyObject *src[4] = {dget(idict, K_HIST), dget(idict, K_PREV), dget(idict, K_SINCE), dget(idict, K_LAST)};
     for (int k = 0; k < 4; k++)
         if (src[k] == NULL) return -1;
     for (Py_ssize_t j = 0; j < c->n_plan; j++) {
-        PyObject *seq = src[c->plan_src[j]];
-        PyObject *item = PySequence_GetItem(seq, c->plan_idx[j]);
-        if (item == NULL) return -1;
-        double x = PyFloat_AsDouble(item); /* int -> float is exact here (ticks, counts) */
-        Py_DECREF(item);
-        if (x == -1.0 && PyErr_Occurred()) return -1;
-        row[j] = (float)(x / c->plan_div[j]);
+        double acc = 0.0;
+        for (int q = c->plan_first[j]; q < c->plan_first[j] + c->plan_count[j]; q++) {
+            PyObject *item = PySequence_GetItem(src[c->term_src[q]], c->term_idx[q]);
+            if (item == NULL) return -1;
+            double x = PyFloat_AsDouble(item); /* int -> float is exact here (ticks, counts) */
+            Py_DECREF(item);
+            if (x == -1.0 && PyErr_Occurred()) return -1;
+            acc = q == c->plan_first[j] ? c->term_coef[q] * x : acc + c->term_coef[q] * x;
+        }
+        row[j] = (float)(acc / c->plan_div[j]);
     }
     return 0;
 }
@@ -304,7 +311,7 @@ static int read_consts(PyObject *t, Consts *c) {
                           &c->w[6], &c->d_safe, &c->band, &c->gap_scale, &c->half_cone, &c->search_v, &c->search_w,
                           &c->max_ticks, &c->history, &c->memory, &plan))
         return -1;
-    PyObject *seq = PySequence_Fast(plan, "step_envs: the plan must be a sequence of (source, index, divisor)");
+    PyObject *seq = PySequence_Fast(plan, "step_envs: the plan must be a sequence of (divisor, terms)");
     if (seq == NULL) return -1;
     Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
     if (n < 1 || n > 64) {
@@ -312,14 +319,30 @@ static int read_consts(PyObject *t, Consts *c) {
         Py_DECREF(seq);
         return -1;
     }
+    int q = 0;
     for (Py_ssize_t j = 0; j < n; j++) {
-        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, j), "iid", &c->plan_src[j], &c->plan_idx[j],
-                              &c->plan_div[j]) || c->plan_src[j] < 0 || c->plan_src[j] > 3) {
-            if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "step_envs: plan entry %zd has a bad source", j);
+        PyObject *terms;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, j), "dO", &c->plan_div[j], &terms)) {
             Py_DECREF(seq);
             return -1;
         }
+        PyObject *ts = PySequence_Fast(terms, "step_envs: a plan entry's terms must be (source, index, coef)s");
+        if (ts == NULL) { Py_DECREF(seq); return -1; }
+        Py_ssize_t m = PySequence_Fast_GET_SIZE(ts);
+        c->plan_first[j] = q;
+        c->plan_count[j] = (int)m;
+        for (Py_ssize_t k = 0; k < m; k++, q++) {
+            if (q >= 256 || !PyArg_ParseTuple(PySequence_Fast_GET_ITEM(ts, k), "iid", &c->term_src[q], &c->term_idx[q],
+                                              &c->term_coef[q]) || c->term_src[q] < 0 || c->term_src[q] > 3) {
+                if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "step_envs: plan entry %zd has a bad term", j);
+                Py_DECREF(ts);
+                Py_DECREF(seq);
+                return -1;
+            }
+        }
+        Py_DECREF(ts);
     }
+    c->n_terms = q;
     c->n_plan = n;
     Py_DECREF(seq);
     return 0;
