@@ -15,7 +15,7 @@ ALT_NUMERICS := ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE
 # the compiled physics core (src/sonarfollow/envs/csrc/), rebuilt in place when it changes
 CORE_STAMP := $(VENV)/.core
 
-.PHONY: run quick test bench firmware deps venv core lock clean
+.PHONY: run quick test test-fast docs bench firmware deps venv core lock clean
 
 run: deps venv core       ## the whole job: baseline, train, evaluate, export, firmware in the loop
 	$(BIN)/sonarfollow run $(ARGS)
@@ -28,6 +28,12 @@ test: deps venv core      ## the test suite (the compiled core required: its tes
 	@echo "again under another numeric configuration ($(ALT_NUMERICS)): the tests marked torch_numerics"
 	SONARFOLLOW_CORE=compiled $(ALT_NUMERICS) $(BIN)/python -m pytest -p no:cacheprovider -m "torch_numerics and not default_qat" $(ARGS); \
 	  rc=$$?; [ $$rc = 0 ] || [ $$rc = 5 ]   # 5: ARGS chose none of them
+
+test-fast: deps venv core ## what a contributor runs before every commit (< 90 s): no slow, firmware or core tests
+	SONARFOLLOW_CORE=compiled $(BIN)/python -m pytest -p no:cacheprovider -m "not slow and not firmware and not core" $(ARGS)
+
+docs: venv               ## the docs site into site/ (strict: a warning is an error)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 bench: venv core
 	$(BIN)/sonarfollow bench
@@ -56,7 +62,7 @@ venv: $(STAMP)
 $(STAMP): pyproject.toml $(CONSTRAINTS)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	PIP_CONSTRAINT=$(CURDIR)/$(CONSTRAINTS) $(BIN)/pip install -q -e '.[onnx,sweep,test,video,zoo]'
+	PIP_CONSTRAINT=$(CURDIR)/$(CONSTRAINTS) $(BIN)/pip install -q -e '.[docs,onnx,sweep,test,video,zoo]'
 	touch $@
 
 lock:                     ## refresh constraints.txt from this venv (after `make test` passed in it)
@@ -65,4 +71,4 @@ lock:                     ## refresh constraints.txt from this venv (after `make
 	mv $(CONSTRAINTS).tmp $(CONSTRAINTS)
 
 clean:
-	rm -rf $(VENV) runs results firmware/build-* src/*.egg-info build src/sonarfollow/envs/_core.*.so
+	rm -rf $(VENV) runs results site firmware/build-* src/*.egg-info build src/sonarfollow/envs/_core.*.so

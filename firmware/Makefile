@@ -3,7 +3,7 @@
 #
 #   make                      the policy build for the default board, uno (build-policy/) + size check
 #   make BOARD=hercules       Seeed's Hercules controller (build-policy-hercules/); boards and their
-#                             wiring: sonarfollow/contract.py BOARDS
+#                             wiring: sonarfollow/contract/board.py BOARDS
 #   make CONTROLLER=spath     the integer S-path build (build-spath/, build-spath-hercules/)
 #   make BRINGUP=1            wiring checks over the serial line instead of a controller (build-*-bringup/)
 #   make POLICY=/path/to/sf_policy_data.h   build another exported policy
@@ -71,6 +71,7 @@ ifneq ($(BOARD_ERROR),)
 endif
 
 build: contract board
+	@mkdir -p $(dir $(abspath $(BUILD)))
 ifneq ($(POLICY),)
 	@mkdir -p $(BUILD)/policy && cp $(POLICY) $(BUILD)/policy/sf_policy_data.h
 endif
@@ -87,9 +88,13 @@ size: build
 upload: size
 	avrdude -p atmega328p -c arduino -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(BUILD)/sonarfollow.hex:i
 
-sim: sim/harness-$(BOARD)
+# where the harness goes (an installed package's copy of these sources is read-only: the caller
+# names a folder of its own)
+SIM_DIR ?= sim
+sim: $(SIM_DIR)/harness-$(BOARD)
 
-sim/harness-%: sim/harness.c sonarfollow/src/generated/sf_contract.h sonarfollow/src/generated/sf_board_%.h
+$(SIM_DIR)/harness-%: sim/harness.c sonarfollow/src/generated/sf_contract.h sonarfollow/src/generated/sf_board_%.h
+	@mkdir -p $(SIM_DIR)
 	$(CC) -O2 -Wall -Wextra -Werror -Isonarfollow/src/generated -DSF_BOARD_HEADER='"sf_board_$*.h"' \
 	  -o $@ $< $$(pkg-config --cflags --libs simavr) -lelf
 

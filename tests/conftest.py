@@ -35,3 +35,11 @@ def quiet_cfg():
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every test under tests/firmware/ builds or runs the AVR firmware: marked ``firmware``
+    (``make test-fast`` leaves those out with ``slow`` and ``core``)."""
+    for item in items:
+        if "firmware" in item.path.parent.name:
+            item.add_marker(pytest.mark.firmware)

@@ -126,6 +126,7 @@ for name, args in {  # every command that takes a model refuses one of an unfini
     CASES[f"{name} unfinished run"] = (args, UNFINISHED)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES)
 def test_bad_input_is_one_line_and_exit_2(bad, case):
     args, expected = CASES[case]
@@ -140,18 +141,21 @@ def test_bad_input_is_one_line_and_exit_2(bad, case):
     assert "terminated abruptly" not in res.stderr
 
 
+@pytest.mark.slow
 def test_parallel_and_serial_evaluation_say_the_same(bad):
     serial = sonarfollow("evaluate", "--agent", f"{bad}/garbage.zip", "--seeds", "1", "--workers", "1", cwd=bad)
     parallel = sonarfollow("evaluate", "--agent", f"{bad}/garbage.zip", *PARALLEL, cwd=bad)
     assert shown_lines(serial.stderr) == shown_lines(parallel.stderr)
 
 
+@pytest.mark.slow
 def test_debug_shows_the_traceback(bad):
     res = sonarfollow("--debug", "evaluate", "--agent", f"{bad}/garbage.zip", "--seeds", "1", cwd=bad)
     assert res.returncode == 2 and "Traceback" in res.stderr
     assert shown_lines(res.stderr)[-1].startswith("sonarfollow evaluate: error:")
 
 
+@pytest.mark.slow
 def test_a_pool_worker_error_is_the_serial_exception(tmp_path):
     """The pool path itself (the CLI checks most inputs in the parent first): a worker whose
     agent cannot be built hands the parent the very exception, not a broken pool."""
@@ -190,6 +194,7 @@ TINY_TRAIN = {"total_timesteps": 256, "n_envs": 1, "checkpoint_interval_steps": 
     ({"ppo": {"learning_rate": float("inf")}}, "ppo.learning_rate", "finite number"),
     ({"ppo": {"gae_lambda": 1.5}}, "ppo.gae_lambda", "less than or equal to 1"),
 ], ids=lambda v: next(iter(v)) if isinstance(v, dict) else None)
+@pytest.mark.slow
 def test_a_training_config_of_the_wrong_type_is_refused_before_any_run_folder(tmp_path, bad_value, key, says):
     from sonarfollow.common.config import deep_merge
 

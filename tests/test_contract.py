@@ -32,6 +32,7 @@ def test_check_fails_loudly_on_a_hand_edit(tmp_path, monkeypatch):
     assert codegen.write() == [hdr] and codegen.check() == []
 
 
+@pytest.mark.slow
 def test_firmware_build_refuses_stale_headers(tmp_path):
     """`make -C firmware` runs the check first: a stale header stops the build with its name."""
     from sonarfollow.agents.firmware_agent import FIRMWARE_DIR

@@ -46,6 +46,7 @@ def test_readme_is_short():
     assert n <= README_MAX_LINES, f"README.md has {n} lines; the user's guide stays within {README_MAX_LINES} (the rest: docs/)"
 
 
+@pytest.mark.slow
 def test_docs_build_strictly(tmp_path):
     if importlib.util.find_spec("mkdocs") is None or importlib.util.find_spec("mkdocstrings_handlers") is None:
         pytest.skip("mkdocs with mkdocstrings is not installed (pip install -e '.[docs]'): the docs build is not checked")

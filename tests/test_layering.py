@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -59,6 +61,7 @@ def test_world_modules_do_not_import_gymnasium_or_yaml():
         assert not {"gymnasium", "yaml"} & {m.split(".")[0] for m in mods}, (name, mods)
 
 
+@pytest.mark.slow
 def test_the_world_runs_with_gymnasium_and_yaml_unavailable():
     from sonarfollow.envs.config import load_env_config
 
@@ -68,6 +71,8 @@ import sys
 sys.modules["gymnasium"] = None  # any import of them now fails
 sys.modules["yaml"] = None
 import numpy as np
+import pytest
+
 from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.world import World
 cfg = EnvConfig.model_validate_json({cfg_json!r})

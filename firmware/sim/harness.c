@@ -39,7 +39,7 @@
 #include <sim_cycle_timers.h>
 #include <sim_elf.h>
 
-/* pins and registers of the board, generated from sonarfollow/contract.py (make BOARD=...) */
+/* pins and registers of the board, generated from sonarfollow/contract/board.py (make BOARD=...) */
 #include "sf_contract.h"
 #ifndef SF_BOARD_HEADER
 #include "sf_board_uno.h"
@@ -172,7 +172,7 @@ static void summary(int state)
 
 #define PIN_HIGH(role) ((avr->data[SF_PIN_##role##_PORT_ADDR] >> SF_PIN_##role##_BIT) & 1)
 
-/* the compare register, back in command units (contract.py Board.command_of) */
+/* the compare register, back in command units (contract/board.py Board.command_of) */
 static int command_of(uint16_t addr)
 {
     unsigned v = avr->data[addr];

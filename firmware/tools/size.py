@@ -3,7 +3,7 @@
 
 flash = .text + .data (initialised data is stored in flash too); SRAM = .data + .bss (static;
 the stack comes on top). Over a goal only warns; over a budget (the board's flash less 10 %
-headroom, 3/4 of the SRAM: ``contract.py``) or a hard limit exits 1, naming which.
+headroom, 3/4 of the SRAM: ``sonarfollow/contract/board.py``) or a hard limit exits 1, naming which.
 """
 import argparse
 import subprocess
@@ -43,7 +43,7 @@ def main() -> int:
             ok = False
         elif budget is not None and v > budget:
             print(f"ERROR: {what} {v} B exceeds the build's budget of {budget} B (the board's {limit} B less its "
-                  "headroom: sonarfollow/contract.py); shrink the model or the firmware", file=sys.stderr)
+                  "headroom: sonarfollow/contract/board.py); shrink the model or the firmware", file=sys.stderr)
             ok = False
         elif v > goal:
             print(f"warning: {what} {v} B is over the project's goal of {goal} B", file=sys.stderr)

@@ -1,5 +1,7 @@
 """``sonarfollow compare``: configs' runs on validation seeds, never the suite's."""
 
+import pytest
+
 from sonarfollow.evaluation import compare as cmp
 from sonarfollow.evaluation.evaluate import EVAL_SEED_BASE, VALIDATION_SEED_BASE
 from sonarfollow.envs.robustness import ROBUSTNESS_SEED_BASE
@@ -8,6 +10,7 @@ from sonarfollow.common.jsonio import read_json
 from tests.test_jsonio import strict_loads
 
 
+@pytest.mark.slow
 def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, capsys):
     assert cmp.SEED_BASE not in (EVAL_SEED_BASE, ROBUSTNESS_SEED_BASE) and cmp.SEED_BASE >= VALIDATION_SEED_BASE + 6
     out = tmp_path / "cmp.json"
@@ -23,6 +26,7 @@ def test_compare_scores_each_run_in_both_worlds_on_validation_seeds(tmp_path, ca
     assert "| shipped (1) | nominal |" in printed and "| again (1) | randomised |" in printed and "| again (1) | both |" in printed
 
 
+@pytest.mark.slow
 def test_groups_of_one_run_are_compared_episode_by_episode(tmp_path, capsys):
     import pytest
 

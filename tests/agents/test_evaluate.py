@@ -31,6 +31,7 @@ def test_summary_pools_episodes():
     assert s["dduty"] == pytest.approx(0.05) and s["energy_j"] == pytest.approx(3.0)
 
 
+@pytest.mark.slow
 def test_suite_is_deterministic_serial_and_parallel():
     cfg = load_env_config(overrides={"episode": {"duration_s": 3.0}})
     a = run_suite("s-path", cfg, seeds=2, workers=1, progress=False)
@@ -38,6 +39,7 @@ def test_suite_is_deterministic_serial_and_parallel():
     assert [e.__dict__ for e in a] == [e.__dict__ for e in b]
 
 
+@pytest.mark.slow
 def test_evaluate_writes_json_markdown_and_plots(tmp_path):
     env_yaml = tmp_path / "short.yaml"
     env_yaml.write_text("episode:\n  duration_s: 2.0\n")
@@ -50,6 +52,7 @@ def test_evaluate_writes_json_markdown_and_plots(tmp_path):
         assert (tmp_path / "out" / png).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_metrics_json_is_strict_and_reads_back_never_reacquired_as_infinite(tmp_path):
     """The S-path follower loses the receding leader of leaving_cones for good (a reacquire time
     of ∞) and never has the absent leader in its beam in 7 s (an undefined RMS): both are null

@@ -29,6 +29,7 @@ def zoo_default_model(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_a_64x64_tanh_policy_evaluates_as_float(zoo_default_model):
     actor = load_actor(zoo_default_model)
     assert actor.activation == "tanh" and actor.sizes == [N_OBS, 64, 64, 2]
@@ -51,6 +52,7 @@ def _model_with_vecnormalize(folder, clip_obs=1e3):
     return model, venv
 
 
+@pytest.mark.slow
 def test_vecnormalize_beside_the_model_is_applied_and_folded(tmp_path):
     model, venv = _model_with_vecnormalize(tmp_path)
     obs = np.random.default_rng(2).uniform(0, 1, (64, N_OBS)).astype(np.float32)

@@ -96,6 +96,7 @@ def message_lines(stderr: str) -> list[str]:
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["train", "evaluate"])
 def test_workers_die_with_a_killed_parent(tiny_config, tmp_path, command):
     args = (["train", "--config", str(tiny_config), "--runs-dir", str(tmp_path / "runs")] if command == "train" else
@@ -115,6 +116,7 @@ def test_workers_die_with_a_killed_parent(tiny_config, tmp_path, command):
         kill_leftovers(kids)
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_train_is_one_line_with_the_resume_command_and_resume_cleans_up(tiny_config, tmp_path):
     proc = start("train", "--config", str(tiny_config), "--runs-dir", str(tmp_path / "runs"), cwd=tmp_path)
     kids = []

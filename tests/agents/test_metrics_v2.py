@@ -106,6 +106,7 @@ def test_an_untrackable_scenario_is_flagged_in_the_table_and_left_out_of_the_tra
     assert "left behind" in text and "echo lost" in text and "in-beam" not in text  # out of the headline
 
 
+@pytest.mark.slow
 def test_the_flagged_scenarios_are_those_the_oracle_cannot_do():
     """The oracle knows where the leader is: a scenario where it keeps its band less than half
     the time is one no follower can do (validation seeds, not the suite's)."""

@@ -9,6 +9,8 @@ import yaml
 from sonarfollow.pipeline.run import DEFAULT_RUN_CONFIG, Pipeline, StageError
 from tests.test_jsonio import strict_loads
 
+pytestmark = pytest.mark.slow  # a quick run of the whole pipeline, shared by its tests
+
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):

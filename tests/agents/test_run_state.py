@@ -68,6 +68,7 @@ def finished_run(tmp_path_factory, short_env_path):
 
 
 # -- the status training writes ---------------------------------------------------------------------
+@pytest.mark.slow
 def test_training_writes_its_status_at_the_start_every_checkpoint_and_the_end(finished_run):
     run, calls = finished_run
     statuses = [s for s, _ in calls]
@@ -165,6 +166,7 @@ def test_an_unreadable_meta_is_unknown_not_a_crash(tmp_path):
 
 
 # -- ship -------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_ship_refuses_an_unfinished_run_unless_allowed(tmp_path, finished_run, monkeypatch):
     from sonarfollow.export import ship as shipping
 
@@ -193,6 +195,7 @@ def test_ship_refuses_an_unfinished_run_unless_allowed(tmp_path, finished_run, m
 
 
 # -- resume -----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_resume_adds_up_the_training_time_of_every_part(tmp_path, short_env_path, monkeypatch):
     """The killed part's time up to its last checkpoint counts (what that checkpoint's state
     recorded); its time after it does not: the steps it made then are made again."""
@@ -234,6 +237,7 @@ def test_resume_refuses_a_run_under_way(tmp_path):
         tr.train(resume=run)
 
 
+@pytest.mark.slow
 def test_a_real_kill_before_the_first_checkpoint(tmp_path, short_env_path):
     """``kill -9`` of a training before its first checkpoint: the folder has a best_model.zip
     (the step-0 model) and says ``running``; readers see ``killed?``, evaluate refuses it (and

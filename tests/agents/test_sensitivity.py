@@ -96,8 +96,10 @@ def test_a_row_differs_from_none_by_its_own_parameter_alone_at_the_full_worlds_v
         for key, field in FIELD.items():
             row = _params(rows[key], seed)
             changed = {k for k in row if row[k] != none[k]}
-            assert changed <= ({field} if field else set()), (key, changed)
-            if field:
+            # the floor's grip moves the friction that follows it (the same rubber on the same floor)
+            allowed = {field, "friction_scale"} if key == "traction_frac" else ({field} if field else set())
+            assert changed <= allowed, (key, changed)
+            if field and key != "friction_frac":  # friction alone: relative to a nominal traction
                 assert row[field] == full[field], key
 
 
@@ -121,6 +123,7 @@ def test_the_sign_test_and_holms_adjustment_give_their_textbook_values():
     assert sens.holm({"a": 0.01, "b": 0.04, "c": 0.03}) == pytest.approx({"a": 0.03, "c": 0.06, "b": 0.06})
 
 
+@pytest.mark.slow
 def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsys):
     out = tmp_path / "sens.json"
     assert sens.main("s-path", 1, 1, str(out), keys="mass_frac,beam_width_frac") == 0
@@ -140,6 +143,7 @@ def test_the_command_runs_the_rows_on_the_same_seeds_and_reports(tmp_path, capsy
     assert rows["none"]["lost_p_holm"] is None and rows["all"]["lost_p_holm"] >= rows["all"]["lost_p"]
 
 
+@pytest.mark.slow
 def test_leave_out_compares_with_the_whole_world_and_names_the_range_left_out(tmp_path, capsys):
     out = tmp_path / "lo.json"
     assert sens.main("s-path", 1, 1, str(out), keys="mass_frac", leave_out=True) == 0

@@ -67,6 +67,7 @@ def test_a_stored_int8_model_is_checked():
         model_from_dict({"inputs_signature": spec.signature()}, spec)
 
 
+@pytest.mark.slow
 @pytest.mark.default_qat
 def test_qat_reproduces_the_stored_int8_model_within_tolerance():
     """QAT is torch float arithmetic (SGD over many rounds): its result differs between CPUs,

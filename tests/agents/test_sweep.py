@@ -100,6 +100,7 @@ def _run_folders(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name.startswith("SonarFollow-v0__"))
 
 
+@pytest.mark.slow
 def test_sqlite_default_results_resume_and_the_best_config_reproduces(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     path = write_sweep(tmp_path, name="lite", final_report=True)
@@ -148,6 +149,7 @@ def test_sqlite_default_results_resume_and_the_best_config_reproduces(tmp_path, 
     assert value == best.value
 
 
+@pytest.mark.slow
 def test_pruned_trials_end_early_with_their_run_folder_saying_so(tmp_path):
     path = write_sweep(tmp_path, name="prune", trials=2, budget_steps=4096,
                        pruner={"kind": "threshold", "lower": 1e9, "warmup_steps": 256})
@@ -178,6 +180,7 @@ def _started(log: Path) -> list[int]:
     return [int(n) for n in re.findall(r"trial (\d+) starts", log.read_text())]
 
 
+@pytest.mark.slow
 def test_two_workers_share_a_postgres_study_and_a_killed_ones_trial_is_retried(tmp_path, postgres_url):
     # the grace leaves a live worker's heartbeat room on a loaded machine; the timeouts are guards
     path = write_sweep(tmp_path, name="pg", trials=6, budget_steps=3072, workers={"heartbeat_s": 1, "grace_s": 6})

@@ -149,6 +149,7 @@ def test_braces_in_a_url_are_its_own_not_optunas_template(tmp_path):
 
 
 # -- a server that demands a password --------------------------------------------------------------
+@pytest.mark.slow
 def test_the_password_comes_from_the_url_pgpassword_or_pgpass_and_is_never_shown(
         tmp_path, password_server, monkeypatch, capsys):
     import psycopg2

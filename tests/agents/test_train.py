@@ -28,6 +28,7 @@ def short_env(tmp_path):
     return str(p)
 
 
+@pytest.mark.slow
 def test_smoke_run_produces_a_model_that_loads_and_acts(tmp_path, short_env):
     run = tr.train(overrides={**TINY, "env_config": short_env}, runs_dir=tmp_path / "runs", final_eval=False)
     assert run.name.startswith("SonarFollow-v0__ppo__0__")
@@ -65,6 +66,7 @@ def test_the_periodic_evaluations_best_few_are_kept_as_candidates(tmp_path):
     assert (tmp_path / "candidates" / "step_5.zip").read_text() == "m5"
 
 
+@pytest.mark.slow
 def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path, short_env, monkeypatch):
     from sonarfollow.evaluation import score as sc
 
@@ -99,6 +101,7 @@ def test_the_kept_model_is_the_finalist_best_on_fresh_validation_seeds(tmp_path,
     assert (run / "best_model.zip").read_bytes() != (run / "candidates" / f"step_{first}.zip").read_bytes()
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_with_its_candidates_files(tmp_path, short_env, monkeypatch):
     """A candidate displaced after the last checkpoint keeps its file until the next one: the
     state a resume starts from never lists a deleted file."""
@@ -127,6 +130,7 @@ def test_a_killed_run_resumes_with_its_candidates_files(tmp_path, short_env, mon
     assert len(list((run / "candidates").iterdir())) == 2
 
 
+@pytest.mark.slow
 def test_resume_continues_a_killed_run(tmp_path, short_env, monkeypatch):
     """... on episode seeds of its own: SB3 reseeds the envs with the algorithm's seed when it
     builds or loads a model, which would replay the run's opening episodes after each resume."""
@@ -173,6 +177,7 @@ def test_resume_of_a_folder_that_is_not_a_run(tmp_path):
         tr.train(resume=tmp_path)
 
 
+@pytest.mark.slow
 def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     from sonarfollow.export import ship as shipping
 
@@ -181,6 +186,7 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     tr.write_json(run / "meta.json", {**meta, "final": {"ppo": {"in_band": 0.8}, "s-path": {"in_band": 0.1}}})
     monkeypatch.setattr(shipping, "DEFAULT_MODEL", tmp_path / "shipped" / "policy.zip")
     monkeypatch.setattr(shipping, "GENERATED_DIR", tmp_path / "generated")
+    monkeypatch.setattr(shipping, "SHIPPED_REPORT", tmp_path / "shipped" / "report")
     (tmp_path / "shipped" / "report").mkdir(parents=True)  # the evaluations of the policy shipped before
     (tmp_path / "shipped" / "report" / "report.md").write_text("old\n")
     model, moved = shipping.ship(run)
@@ -220,6 +226,7 @@ def test_ship_makes_a_run_the_default_policy(tmp_path, short_env, monkeypatch):
     assert files() == shipped
 
 
+@pytest.mark.slow
 def test_resume_of_a_run_written_before_schema_versions(tmp_path, short_env):
     """A v1 run folder (no schema_version, the old observation keys) resumes after migration."""
     import yaml
@@ -238,6 +245,7 @@ def test_resume_of_a_run_written_before_schema_versions(tmp_path, short_env):
     assert json.loads((run / "meta.json").read_text())["steps"] >= 1024
 
 
+@pytest.mark.slow
 def test_the_runs_report_evaluates_the_nominal_suite_even_after_randomised_training(tmp_path, short_env, monkeypatch):
     """The suite is the nominal world: a run trained with randomisation on reports on the same
     episodes as ``sonarfollow evaluate`` (its observation and rewards, randomisation off)."""
@@ -258,6 +266,7 @@ def test_the_runs_report_evaluates_the_nominal_suite_even_after_randomised_train
     assert seen == [False, False]  # the policy and the S-path controller, both nominal
 
 
+@pytest.mark.slow
 def test_learning_rate_anneals_linearly_to_its_final_value(tmp_path, short_env):
     from stable_baselines3 import PPO
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -277,6 +286,7 @@ def test_learning_rate_anneals_linearly_to_its_final_value(tmp_path, short_env):
     assert isinstance(constant, float)  # null keeps SB3's constant rate
 
 
+@pytest.mark.slow
 def test_env_overrides_shape_the_training_world_only(tmp_path, short_env):
     over = {**TINY, "env_config": short_env, "env_overrides": {"randomization": {"nominal_prob": 0.5}}}
     run = tr.train(overrides=over, runs_dir=tmp_path / "runs", final_eval=False)
@@ -288,6 +298,7 @@ def test_env_overrides_shape_the_training_world_only(tmp_path, short_env):
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())  # nothing half-written
 
 
+@pytest.mark.slow
 def test_a_multi_seed_job_reads_its_configs_once(tmp_path, short_env, monkeypatch):
     """A config edited (here: broken) while train --seeds runs does not reach its later seeds."""
     conf = tmp_path / "mine.yaml"
@@ -306,6 +317,7 @@ def test_a_multi_seed_job_reads_its_configs_once(tmp_path, short_env, monkeypatc
     assert runs[1].name.startswith("SonarFollow-v0__mine__1__")
 
 
+@pytest.mark.slow
 def test_the_randomisation_ramps_in_from_the_nominal_world(tmp_path):
     """``nominal_ramp_steps``: the share of nominal episodes falls 1 → nominal_prob, logged per
     rollout; over a world that is not randomised it does nothing."""

@@ -12,6 +12,7 @@ from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("priv, workers", [(False, 0), (True, 0), (True, 2)])
 def test_adapter_matches_make_vec_env(priv, workers):
     """workers 0: BatchedVecEnv in this process; else SubprocBatchedVecEnv with that many."""

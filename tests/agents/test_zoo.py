@@ -29,6 +29,7 @@ def test_zoo_file_matches_the_training_config():
     assert kw["activation_fn"] is torch.nn.ReLU and kw["log_std_init"] == cfg.policy.log_std_init
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("normalize", [False, True], ids=["as-shipped", "vecnormalize"])
 def test_zoo_trains_then_sonarfollow_evaluates_and_exports(tmp_path, normalize):
     pytest.importorskip("rl_zoo3", reason="the zoo extra: pip install 'sonarfollow[zoo]'")

@@ -16,6 +16,8 @@ from sonarfollow.envs.batch import SonarFollowVectorEnv
 from sonarfollow.envs.config import SCENARIOS
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
+pytestmark = pytest.mark.core  # the compiled core against its Python reference
+
 needs_core = pytest.mark.skipif(core.compiled is None and os.environ.get(core.CORE_ENV) != "compiled",  # make test
                                 reason=f"the compiled core sonarfollow.envs._core is {core.ERROR} "
                                        "(make core builds it)")
@@ -48,6 +50,7 @@ VARIANTS = {"nominal": {}, "randomised": {"randomization": {"enabled": True}},
                                          "ranges": {"actuation_delay_s": [0.0, 0.03]}}}}
 
 
+@pytest.mark.slow
 @needs_core
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 @pytest.mark.parametrize("variant", sorted(VARIANTS))

@@ -1,10 +1,12 @@
 """``sonarfollow bench`` times the batched env beside the single one, in the same run."""
 
 import numpy as np
+import pytest
 
 from sonarfollow.envs import bench
 
 
+@pytest.mark.slow
 def test_bench_reports_the_batched_env_against_pendulum(capsys):
     med = bench.main(steps=64, repeats=1, seed=0)
     for n in bench.BATCH_SIZES:

@@ -97,9 +97,13 @@ configs = st.fixed_dictionaries({
 @settings(max_examples=60, deadline=3000, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(cfg=configs, seed=st.integers(0, 2**31 - 1),
        actions=st.lists(st.tuples(_between(-1.0, 1.0), _between(-1.0, 1.0)), min_size=25, max_size=25))
+@pytest.mark.slow
 def test_random_valid_configs_and_actions_never_crash_nan_or_hang(cfg, seed, actions):
     if cfg["motor"]["deadband_duty"] > 0.4:
         cfg["motor"]["deadband_duty"] = 0.4
+    rc = cfg["robot"]
+    if cfg["randomization"]["enabled"] and rc["mu_lateral"] * 1.1 * 0.08 >= 0.085 * rc["mu_traction"]:
+        rc["mu_lateral"] = 0.9 * 0.085 * rc["mu_traction"] / (1.1 * 0.08)  # randomised robots must turn in place
     env = SonarFollowEnv(load_env_config(overrides=cfg))
     obs, info = env.reset(seed=seed)
     for a in actions:

@@ -3,7 +3,9 @@ the same results, bit for bit (signed zeros included), on random params, states,
 velocities; the loader's choice, its one warning and its errors."""
 
 import os
+import dataclasses
 import math
+import types
 import struct
 import warnings
 
@@ -13,6 +15,8 @@ import pytest
 from sonarfollow.envs import core, robot
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.world import World
+
+pytestmark = pytest.mark.core  # the compiled core against its Python reference
 
 needs_core = pytest.mark.skipif(core.compiled is None and os.environ.get(core.CORE_ENV) != "compiled",  # make test
                                 reason=f"the compiled core sonarfollow.envs._core is {core.ERROR} "
@@ -69,7 +73,7 @@ def _duty(rng: np.random.Generator, deadband: float) -> float:
 def test_compiled_core_is_the_python_reference_bit_for_bit(case):
     rng = np.random.default_rng(1000 + case)
     p = _random_params(rng, case)
-    ref, fast = robot.PyCore(p), core.compiled.Core(*robot.core_args(p))
+    ref, fast = robot.PyCore(p), robot.make_compiled_core(p)
     h = float(rng.choice([0.015, 0.001, 0.005]))
     for step in range(150):
         if step == 0 or rng.random() < 0.3:  # a new duty pair (sometimes the same one again)
@@ -158,20 +162,23 @@ def test_compiled_sonar_is_the_python_reference_bit_for_bit(scenario, monkeypatc
 @needs_core
 def test_compiled_core_errors_name_what_is_wrong():
     p = robot.make_params(load_env_config().robot, World(load_env_config(), np.random.default_rng(0), "cruise").drive)
-    fast = core.compiled.Core(*robot.core_args(p))
+    fast = robot.make_compiled_core(p)
     with pytest.raises(RuntimeError, match="hold"):
         fast.step(0.0, 0.0, 0.0)
     with pytest.raises(RuntimeError, match="bind"):
         fast.step_body()
     with pytest.raises(ValueError, match="h must be positive"):
         fast.hold(0.5, 0.5, 0.0)
-    params, drive, solver = robot.core_args(p)
+    solver = robot.SOLVER
     with pytest.raises(ValueError, match="mass_kg"):
-        core.compiled.Core((0.0, *params[1:]), drive, solver)
+        core.compiled.Core(dataclasses.replace(p, mass_kg=0.0), solver)
     with pytest.raises(ValueError, match="iterations"):
-        core.compiled.Core((*params[:-1], 0), drive, solver)
-    with pytest.raises(TypeError):
-        core.compiled.Core(params[:-1], drive, solver)  # a field missing
+        core.compiled.Core(dataclasses.replace(p, iterations=0), solver)
+    # the fields cross by name: a missing one is named, a wrong one too
+    with pytest.raises(TypeError, match="params has no field slip_angle_rad"):
+        core.compiled.Core(types.SimpleNamespace(**{k: v for k, v in vars(p).items() if k != "slip_angle_rad"}), solver)
+    with pytest.raises(TypeError, match="params.drive.emf"):
+        core.compiled.Core(dataclasses.replace(p, drive=dataclasses.replace(p.drive, emf=(1.0,))), solver)
 
 
 def test_reference_errors_match_the_compiled_ones():

@@ -25,6 +25,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow
 def test_gymnasium_check_env_with_render_modes_and_no_display():
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["MPLBACKEND"] = "Agg"
@@ -33,6 +34,7 @@ def test_gymnasium_check_env_with_render_modes_and_no_display():
     assert "no display" in res.stderr  # said once, as a warning, not an error
 
 
+@pytest.mark.slow
 def test_record_video_writes_a_video(tmp_path):
     pytest.importorskip("moviepy", reason="the video extra: pip install 'sonarfollow[video]'")
     from gymnasium.wrappers import RecordVideo

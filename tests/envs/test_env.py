@@ -174,6 +174,7 @@ def test_bad_config_file(tmp_path):
         load_env_config(tmp_path / "missing.yaml")
 
 
+@pytest.mark.slow
 def test_scenario_weights_shift_the_draw_and_default_to_uniform():
     def counts(overrides):
         env = SonarFollowEnv(overrides=overrides)

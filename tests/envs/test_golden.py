@@ -13,6 +13,8 @@ from sonarfollow.envs import core, robot
 
 from tests.envs.golden import CASES, FINGERPRINT_KEY, GOLDEN, TOLERANCE, fingerprint, rollout_digest
 
+pytestmark = pytest.mark.core  # the compiled core against its Python reference
+
 RECORDED = json.loads(GOLDEN.read_text())
 RECORDED_ON = RECORDED.pop(FINGERPRINT_KEY)
 
@@ -26,6 +28,7 @@ CORES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(  # make te
     reason=f"the compiled core is {core.ERROR} (make core builds it)"))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", CORES)
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_trajectory_is_the_recorded_one(name, which, monkeypatch):

@@ -17,6 +17,8 @@ from sonarfollow.envs.sonar_follow import SonarFollowEnv
 from sonarfollow.envs.world import World
 from tests.envs.test_core import _bits, needs_core
 
+pytestmark = pytest.mark.core  # the compiled core against its Python reference
+
 
 def _period_bits(r) -> bytes:
     return _bits((r.ticks, r.collided, r.energy_j, r.leader_visible, r.echo_us, r.leader_echo))
@@ -47,6 +49,7 @@ def _pair(monkeypatch, overrides: dict, scenario: str, seed: int) -> tuple[World
     return worlds[0], worlds[1]
 
 
+@pytest.mark.slow
 @needs_core
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 @pytest.mark.parametrize("scenario", SCENARIOS)

@@ -174,13 +174,15 @@ def test_mismatched_sides_veer_and_mirror():
 
 
 def test_a_rolling_robot_turns_below_the_standing_threshold(quiet_cfg):
-    """Standing, (−δ, +δ) below the threshold does not turn; rolling at (0.8, 0.4) it does
-    (issue 14: ω ≈ −0.36 rad/s), and with pure Coulomb lateral friction (slip angle 0) not."""
+    """Standing, (−δ, +δ) below the threshold does not turn; rolling at (0.75, 0.45) it does
+    (ω ≈ −0.30 rad/s), and with pure Coulomb lateral friction (slip angle 0) not. (At (0.8, 0.4)
+    the back-driven right side now brakes with torque / η, and the moment, 1.27 N·m, passes the
+    lateral friction's 1.18 N·m even with Coulomb friction: it turns at 0.05 rad/s.)"""
     w = _world(quiet_cfg)
-    _drive_for(w, 3.0, (0.8, 0.4))
+    _drive_for(w, 3.0, (0.75, 0.45))
     assert w.body_velocity()[2] < -0.2
     w = _world(_cfg(robot={"lateral_slip_angle_rad": 0.0}))
-    _drive_for(w, 3.0, (0.8, 0.4))
+    _drive_for(w, 3.0, (0.75, 0.45))
     assert abs(w.body_velocity()[2]) < 1e-6
 
 
@@ -268,7 +270,8 @@ def test_friction_solve_converged_at_the_default_sweeps():
             w.step_period(*a)
         poses[n] = w.follower_pose()
     (x1, y1, t1), (x2, y2, t2) = poses.values()
-    assert math.hypot(x1 - x2, y1 - y2) < 0.005 and abs(t1 - t2) < 0.005
+    # (the gearbox's switch between η and 1/η is a discontinuity of the torque: 6 mrad here)
+    assert math.hypot(x1 - x2, y1 - y2) < 0.005 and abs(t1 - t2) < 0.01
 
 
 def test_gap_is_the_distance_to_the_leader_hull_as_pymunk_measures_it(quiet_cfg):

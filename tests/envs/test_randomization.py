@@ -71,7 +71,7 @@ def test_randomisation_moves_speed_and_turn_rate_not_only_torque():
     speeds = np.array([_steady(cfg, s, (0.6, 0.6))[0] for s in range(12)]) / v0 - 1
     turns = np.array([_steady(cfg, s, (-0.5, 0.5))[2] for s in range(12)]) / w0 - 1
     assert speeds.min() < -0.06 and speeds.max() > 0.06
-    assert turns.min() < -0.2 and turns.max() > 0.2
+    assert turns.min() < -0.2 and turns.max() > 0.1  # (friction follows traction: a narrower spread than when drawn apart)
 
 
 
@@ -89,3 +89,30 @@ def test_the_env_moves_its_nominal_share_from_the_next_reset_on():
     for bad in (1.5, -0.1, math.nan):
         with pytest.raises(ValueError, match="nominal_prob must be within"):
             env.set_nominal_prob(bad)
+
+
+def test_friction_follows_the_floor_and_every_randomised_robot_turns_in_place():
+    """Lateral and rolling friction are drawn with the traction (the same rubber on the same
+    floor), so no draw has c·μ_t ≤ μ_l·2ab/(a+b); and in 200 randomised worlds full opposite duty
+    spins the robot (drawn independently, 12 of 200 did not turn)."""
+    import pytest
+
+    from sonarfollow.envs.robustness import robust_config
+
+    cfg = robust_config(load_env_config())
+    r, rc = cfg.randomization.ranges, cfg.robot
+    rates = []
+    for seed in range(200):
+        p = draw_randomization(cfg, np.random.default_rng(seed))
+        assert abs(p.friction_scale / p.traction_scale - 1) <= r.friction_frac + 1e-12
+        mu_t, mu_l = rc.mu_traction * p.traction_scale, rc.mu_lateral * p.friction_scale
+        assert rc.half_track_m * mu_t > mu_l * rc.cg_to_rear_axle_m  # a = b here
+        w = World(cfg, np.random.default_rng(seed), "cruise")
+        for _ in range(20):  # 1.2 s at full opposite duty, from rest
+            w.step_period(1.0, -1.0)
+        rates.append(abs(w.body.angular_velocity))
+    assert min(rates) > 2.0, f"slowest spin {min(rates):.2f} rad/s"
+    # a config whose friction could reach the no-turn side is refused, naming the keys
+    with pytest.raises(Exception, match="cannot turn in place"):
+        load_env_config(None, {"randomization": {"enabled": True, "ranges": {"friction_frac": 0.5}},
+                               "robot": {"mu_lateral": 0.75}})

@@ -132,6 +132,7 @@ def _brute_force_range(sonar, sx, sy, yaw, faces, n=4001):
     return best
 
 
+@pytest.mark.slow
 def test_analytic_cone_matches_a_dense_reference_on_oblique_faces():
     """The exact cone test against 4001 samples per face, leader at random poses: the range
     differs by less than the sampling step (< 1 mm where the datasheet fan was off by 2.7 cm)."""

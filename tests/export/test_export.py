@@ -12,6 +12,7 @@ from tests.export.conftest import N_OBS, random_actor
 pytestmark = pytest.mark.torch_numerics  # run again by `make test` under another numeric configuration
 
 
+@pytest.mark.slow
 def test_export_writes_a_generated_header(sb3_model_path, tmp_path):
     meta = ex.export_c(sb3_model_path, tmp_path / "out")
     header = (tmp_path / "out" / "sf_policy_data.h").read_text()
@@ -34,6 +35,7 @@ def test_corrupt_model_is_refused(tmp_path):
         ex.export_c(tmp_path / "missing.zip", tmp_path / "out")
 
 
+@pytest.mark.slow
 def test_over_budget_model_is_refused_and_nothing_written(sb3_model_path, tmp_path, monkeypatch):
     monkeypatch.setattr(ex, "POLICY_FLASH_BUDGET_B", 1000)
     with pytest.raises(ModelError, match="flash"):
@@ -41,6 +43,7 @@ def test_over_budget_model_is_refused_and_nothing_written(sb3_model_path, tmp_pa
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_failure_leaves_an_existing_export_untouched(sb3_model_path, tmp_path, monkeypatch):
     out = tmp_path / "out"
     ex.export_c(sb3_model_path, out)
@@ -71,6 +74,7 @@ def test_unsupported_activation_is_refused_by_the_export_not_the_float_actor():
         ActorMLP(a.weights, a.biases, activation="elu")
 
 
+@pytest.mark.slow
 def test_onnx_export_matches_onnxruntime(sb3_model_path, tmp_path):
     import onnxruntime as ort
 

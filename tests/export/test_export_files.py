@@ -22,12 +22,14 @@ def _snapshot(out):
     return {p.name: p.read_bytes() for p in out.iterdir()}
 
 
+@pytest.mark.slow
 def test_exported_files_have_normal_modes(sb3_model_path, tmp_path, umask_022):
     ex.export_c(sb3_model_path, tmp_path / "out")
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "out").iterdir()}
     assert modes == {"sf_policy_data.h": 0o644, "policy.json": 0o644}
 
 
+@pytest.mark.slow
 def test_header_and_json_are_replaced_as_a_pair(sb3_model_path, tmp_path, monkeypatch):
     out = tmp_path / "out"
     ex.export_c(DEFAULT_MODEL, out)
@@ -47,6 +49,7 @@ def test_header_and_json_are_replaced_as_a_pair(sb3_model_path, tmp_path, monkey
     assert json.loads(before["policy.json"])["model_sha256"] in before["sf_policy_data.h"].decode()
 
 
+@pytest.mark.slow
 def test_staging_failure_leaves_the_old_pair(sb3_model_path, tmp_path, monkeypatch):
     out = tmp_path / "out"
     ex.export_c(DEFAULT_MODEL, out)
@@ -66,6 +69,7 @@ def test_staging_failure_leaves_the_old_pair(sb3_model_path, tmp_path, monkeypat
     assert _snapshot(out) == before  # and no temporaries
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["is_a_file", "below_a_file", "read_only"])
 def test_unusable_output_folder_is_one_clear_error(sb3_model_path, tmp_path, monkeypatch, case):
     blocker = tmp_path / "blocker"

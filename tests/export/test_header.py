@@ -22,6 +22,7 @@ def _edit_first(text: str, array: str, new) -> str:
     return text[:j] + f" {new(int(text[j:k]))}" + text[k:]
 
 
+@pytest.mark.slow
 def test_the_header_read_back_is_the_exported_model(qmodel, header):
     for where in (header, header.parent):  # the file or its folder
         back = load_header_model(where)

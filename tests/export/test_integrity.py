@@ -42,6 +42,7 @@ def test_crc_changes_with_any_model_value(qmodel, which):
     assert model_crc32(bad) != model_crc32(qmodel)
 
 
+@pytest.mark.slow
 def test_every_single_byte_corruption_is_caught(qmodel, tmp_path):
     """Each model byte (weights, records, golden vectors, layer dimensions) corrupted five ways
     in turn (bit 0, bit 7, all bits, bit 4, +1) under ASan/UBSan: the self-test refuses each, by

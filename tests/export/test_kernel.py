@@ -82,6 +82,7 @@ def test_input_state_is_what_the_firmware_builds(qmodel):
     assert x[6:8].tolist() == [-255 * gain, 3 * gain]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_in,hidden", [(8, (17, 3)), (16, (5,)), (16, (32, 32)), (8, (1, 7))])
 def test_sanitizer_build_is_bit_exact_for_every_row_group(n_in, hidden, tmp_path):
     """Rows in groups of 4, 2 and 1, one or two hidden layers, 8 or 16 int16 inputs: the host
@@ -100,6 +101,7 @@ def test_sanitizer_build_is_bit_exact_for_every_row_group(n_in, hidden, tmp_path
 
 @pytest.mark.parametrize("hidden,out_shifts,narrow", [(31, (0, 8), False), (31, (17, 30), True), (0, (3, 9), False),
                                                       (0, (26, 30), True)])
+@pytest.mark.slow
 def test_sanitizer_build_is_bit_exact_for_every_shift(hidden, out_shifts, narrow, tmp_path):
     """The hand-made models of every requantisation shift (the AVR's paths; 32- and 24-bit
     first layers) on the host build under ASan/UBSan, 10,000 inputs."""

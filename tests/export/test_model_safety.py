@@ -204,6 +204,7 @@ def _evaluate(model, tmp_path, *flags) -> subprocess.CompletedProcess:
                        _short_env(tmp_path), "--out", str(tmp_path / "eval"), *flags, cwd=tmp_path)
 
 
+@pytest.mark.slow
 def test_a_payload_in_what_the_actor_reads_never_runs(hostile, tmp_path, monkeypatch):
     path, marker = hostile
     monkeypatch.delenv(TRUST_ENV, raising=False)
@@ -229,6 +230,7 @@ def test_a_payload_the_actor_does_not_read_is_never_touched(models, tmp_path, mo
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_trust_model_loads_as_sb3_does_running_the_files_code(hostile, models, tmp_path, monkeypatch):
     path, marker = hostile
     monkeypatch.delenv(TRUST_ENV, raising=False)
@@ -268,6 +270,7 @@ def _hostile_vecnormalize(folder, marker, models):
     return folder / "model.zip"
 
 
+@pytest.mark.slow
 def test_a_vecnormalize_payload_never_runs(models, tmp_path, monkeypatch):
     monkeypatch.delenv(TRUST_ENV, raising=False)
     marker = tmp_path / "pwned"
@@ -309,6 +312,7 @@ def _flip_a_byte_in(src, dst, member: str) -> pathlib.Path:
     return pathlib.Path(dst)
 
 
+@pytest.mark.slow
 def test_a_flipped_byte_is_a_corrupt_archive_before_anything_else(tmp_path):
     """Probe 7: a damaged policy.pth of the shipped (asymmetric) policy was reported as a policy of
     the wrong kind."""
@@ -368,6 +372,7 @@ class _ArrayCalledOverBytes:
     (_ArrayCalledOverBytes(), "numpy.ndarray called"),
     (np.array([1, "x"], dtype=object), "a numpy array of dtype('O')"),
 ], ids=["object-dtype-flags-cleared", "float-dtype-resized", "ndarray-over-bytes", "object-array"])
+@pytest.mark.slow
 def test_numpy_arrays_are_of_numbers_only_so_no_pointer_comes_from_the_file(models, tmp_path, payload, refusal):
     """In a subprocess: were a check missing, NumPy would dereference the file's bytes and crash."""
     with open(models["vecnormalize"].parent / "vecnormalize.pkl", "rb") as fh:

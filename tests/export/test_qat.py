@@ -85,6 +85,7 @@ def test_fit_learns_through_the_integer_arithmetic_and_never_worsens_it(small_ac
     assert a2 <= b2
 
 
+@pytest.mark.slow
 def test_qat_finetune_is_deterministic_and_returns_its_best_round(small_actor, spec, env_cfg):
     a = qat_finetune(small_actor, spec, env_cfg, TINY)
     b = qat_finetune(small_actor, spec, env_cfg, TINY)
@@ -99,6 +100,7 @@ def test_qat_finetune_is_deterministic_and_returns_its_best_round(small_actor, s
     assert np.array_equal(forward_int(a.q, a.q.golden_in), a.q.golden_out)
 
 
+@pytest.mark.slow
 def test_qat_with_clip_point_search_returns_the_model_of_its_clip_points(small_actor, spec, env_cfg):
     from dataclasses import replace
 
@@ -275,6 +277,7 @@ def short_env_yaml(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_export_and_int8_agent_share_the_qat_model(sb3_model_path, short_env_yaml, monkeypatch):
     import sonarfollow.export.qat as qat_mod
     from sonarfollow.agents.registry import make_agent

@@ -13,6 +13,7 @@ def _duty_err(actor, q, obs):
     return float(np.mean(np.abs(np.clip(actor.forward(obs), -1, 1) - forward_int(q, q.inputs.ints_from_obs(obs)) / PWM_MAX)))
 
 
+@pytest.mark.slow
 def test_search_lowers_the_duty_error_and_is_deterministic(actor, calib, env_cfg):
     spec = ObservationSpec.from_env(env_cfg)
     report = {}
@@ -52,6 +53,7 @@ def test_act_max_is_checked(actor, calib, env_cfg):
         quantize(actor, ObservationSpec.from_env(env_cfg), calib, act_max=[np.ones(3)])
 
 
+@pytest.mark.slow
 def test_search_scores_against_a_given_target(actor, calib, env_cfg):
     """``target``: the duty the integer model should track (the trained policy's, for a
     fine-tuned copy); its own duty as target is the default, and a wrong shape is refused."""

@@ -208,7 +208,7 @@ static uint16_t cycles_stop(void)
     return c;
 }
 #else
-#error "SF_CYCLE_TIMER must be 1 or 2 (see sonarfollow/contract.py Board.cycle_timer)"
+#error "SF_CYCLE_TIMER must be 1 or 2 (see sonarfollow/contract/board.py Board.cycle_timer)"
 #endif
 
 #if !SF_BRINGUP /* the controller's telemetry and control step (bring-up has its own period) */
@@ -286,7 +286,7 @@ static void control(void)
         s_started = 1;
     }
 #if SF_CONTROLLER == SF_CONTROLLER_POLICY
-    /* the inputs' memory, as the env builds it (contract.py InputState) */
+    /* the inputs' memory, as the env builds it (contract/features.py InputState) */
     sf_inputs_push(&s_in, s_read[0].status == SF_SONAR_OK ? s_read[0].ticks : SF_NO_ECHO,
                    s_read[1].status == SF_SONAR_OK ? s_read[1].ticks : SF_NO_ECHO, SF_MAX_TICKS);
 #endif

@@ -3,7 +3,7 @@
 #ifndef SF_CONFIG_H
 #define SF_CONFIG_H
 
-/* ---- shared with the Python side, generated from sonarfollow/contract.py and the configs:
+/* ---- shared with the Python side, generated from sonarfollow/contract and the configs (python -m sonarfollow.codegen):
  *      timing and scales (sf_contract.h), the board's pins and timers (sf_board_<name>.h) */
 #include "generated/sf_contract.h"
 #if defined(SF_BOARD_HERCULES)
@@ -11,7 +11,7 @@
 #elif defined(SF_BOARD_UNO) || !defined(SF_BOARD)
 #include "generated/sf_board_uno.h" /* the default board (make BOARD=uno) */
 #else
-#error "unknown SF_BOARD (see sonarfollow/contract.py BOARDS)"
+#error "unknown SF_BOARD (see sonarfollow/contract/board.py BOARDS)"
 #endif
 
 /* ---- motors: set INVERT to 1 for a reversed motor */

@@ -70,7 +70,7 @@ void sf_motor_init(void)
     TCCR1B = (uint8_t)((1u << WGM13) | (1u << CS10));
 }
 
-/* 0..255 to 0..SF_PWM_CAP_TOP, rounded (contract.py Board.compare_value) */
+/* 0..255 to 0..SF_PWM_CAP_TOP, rounded (contract/board.py Board.compare_value) */
 static uint16_t compare_value(uint8_t mag)
 {
     return (uint16_t)(((uint32_t)mag * SF_PWM_CAP_TOP + SF_PWM_MAX / 2) / SF_PWM_MAX);
@@ -104,5 +104,5 @@ void sf_motor_set(int16_t left, int16_t right)
 }
 
 #else
-#error "unknown SF_DRIVE (see sonarfollow/contract.py DRIVES)"
+#error "unknown SF_DRIVE (see sonarfollow/contract/board.py DRIVES)"
 #endif

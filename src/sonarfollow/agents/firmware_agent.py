@@ -27,16 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from sonarfollow.common.paths import FIRMWARE_DIR
+from sonarfollow.common.paths import FIRMWARE_BUILD_DIR, FIRMWARE_DIR
 from sonarfollow.contract import BOARDS, DEFAULT_BOARD, PWM_MAX, Timing, board as board_named
 
-DEFAULT_ELF = FIRMWARE_DIR / "build-policy" / "sonarfollow.elf"
+DEFAULT_ELF = FIRMWARE_BUILD_DIR / "build-policy" / "sonarfollow.elf"
 
 
 def harness_path(board: str = DEFAULT_BOARD) -> Path:
     """The simavr harness built for ``board`` (its pins, driver and timers)."""
     board_named(board)
-    return FIRMWARE_DIR / "sim" / f"harness-{board}"
+    return FIRMWARE_BUILD_DIR / "sim" / f"harness-{board}"
 
 
 HARNESS = harness_path(DEFAULT_BOARD)
@@ -103,7 +103,7 @@ def ensure_harness(board: str = DEFAULT_BOARD) -> Path:
     if stale():
         with _build_lock():
             if stale():
-                _make("sim", f"BOARD={board}")
+                _make("sim", f"BOARD={board}", f"SIM_DIR={path.parent}")
     return path
 
 
@@ -114,7 +114,7 @@ def ensure_firmware(elf: Path = DEFAULT_ELF) -> Path:
             raise FirmwareError(f"firmware ELF not found: {elf} (build it with make -C firmware)")
         with _build_lock():
             if not elf.exists():
-                _make()
+                _make(f"BUILD={elf.parent}")
     return elf
 
 

@@ -49,9 +49,9 @@ def deep_merge(base: dict, override: dict) -> dict:
 
 
 def config_path(path: str | Path) -> Path:
-    """A path named inside a config (``env_config: configs/env/randomized.yaml``): as given when it
-    exists from the working directory, else relative to the repository, where the shipped
-    configs live — so a training config works from any directory."""
+    """A config path (``configs/env/randomized.yaml``, on the command line or inside a config): as
+    given when it exists from the working directory, else relative to the package, where the
+    shipped configs live — so ``configs/...`` works from any directory and from a wheel."""
     p = Path(path)
     if p.is_absolute() or p.exists():
         return p
@@ -59,9 +59,11 @@ def config_path(path: str | Path) -> Path:
 
 
 def read_yaml(path: str | Path) -> dict:
+    """A YAML mapping from ``path`` (:func:`config_path`: a shipped config is found by its
+    ``configs/...`` name from any directory)."""
     import yaml
 
-    path = Path(path)
+    path = config_path(path)
     try:
         data = yaml.safe_load(path.read_text())
     except FileNotFoundError:

@@ -29,6 +29,23 @@ CHECKOUT = _checkout()
 
 FIRMWARE_DIR = CHECKOUT / "firmware" if CHECKOUT else PACKAGE_DIR / "_firmware"
 GENERATED_DIR = FIRMWARE_DIR / "sonarfollow" / "src" / "generated"
+def _build_dir() -> Path:
+    if CHECKOUT is not None:
+        return FIRMWARE_DIR
+    import hashlib
+    import os
+
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    key = hashlib.sha1(str(PACKAGE_DIR).encode()).hexdigest()[:10]  # one per installed copy
+    return cache / "sonarfollow" / f"firmware-{key}"
+
+
+FIRMWARE_BUILD_DIR = _build_dir()
+"""Where the default firmware build and the simavr harness go: the checkout's ``firmware/``, or
+for an installed package a cache folder of the user's (its own copy of the sources stays as
+installed)."""
+SHIPPED_REPORT_DIR = CHECKOUT / "docs" / "experiments" / "shipped-policy" if CHECKOUT else None
+"""The evaluations made for the shipped policy (evidence: in the checkout's docs, not the wheel)."""
 
 
 def runs_dir() -> Path:

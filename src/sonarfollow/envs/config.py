@@ -263,8 +263,10 @@ class RangeConfig(_Model):
 
     mass_frac: float = Field(ge=0, le=0.5)
     friction_frac: float = Field(ge=0, le=0.5)
-    """μ_lateral and μ_rolling, one factor for both (the floor)."""
+    """μ_lateral and μ_rolling, one factor for both, relative to the episode's traction factor
+    (the same rubber on the same floor: they are drawn together, not independently)."""
     traction_frac: float = Field(default=0.0, ge=0, le=0.5)
+    """μ_traction: the floor's grip, which μ_lateral and μ_rolling follow."""
     motor_constant_frac: float = Field(default=0.0, ge=0, le=0.3)
     """k_t = k_e of each side, drawn independently per side."""
     resistance_frac: float = Field(default=0.0, ge=0, le=0.5)
@@ -350,6 +352,24 @@ class EnvConfig(_Model):
     @property
     def max_episode_steps(self) -> int:
         return int(math.ceil(self.episode.duration_s / self.timing.control_period_s))
+
+    @model_validator(mode="after")
+    def _turns_in_place(self) -> "EnvConfig":
+        """Every robot a randomised config can draw turns in place at full opposite duty: the drive
+        moment at the traction limit, c·μ_t·m·g, exceeds the lateral friction's,
+        μ_l·m·g·2ab/(a+b). (A nominal robot that cannot is the user's to configure.)"""
+        if not self.randomization.enabled:
+            return self
+        rc = self.robot
+        spread = self.randomization.ranges.friction_frac
+        ab = 2 * rc.cg_to_rear_axle_m * rc.cg_to_front_axle_m / (rc.cg_to_rear_axle_m + rc.cg_to_front_axle_m)
+        worst = rc.mu_lateral * (1.0 + spread) * ab
+        if worst >= rc.half_track_m * rc.mu_traction:
+            raise ValueError(f"robot.mu_lateral {rc.mu_lateral} (x {1 + spread:g} at most: randomization.ranges."
+                             f"friction_frac) against mu_traction {rc.mu_traction}: a robot that cannot turn in place "
+                             f"(needs half_track·mu_traction > mu_lateral·2ab/(a+b): {rc.half_track_m * rc.mu_traction:.4f}"
+                             f" <= {worst:.4f})")
+        return self
 
 
 def _v1_to_v2(data: dict) -> dict:

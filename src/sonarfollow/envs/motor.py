@@ -5,8 +5,13 @@ Per side s (0 left, 1 right), with wheel speed Ω_s and the duty d_s after the d
 
     E_s = g_s·G·k_e·Ω_s                                  back-EMF (g_s: the side's constant scale)
     i_s = (d_s·V_t − β_s·E_s) / R_s,   |i_s| ≤ i_max     β = 0 when coasting at zero duty, else 1
-    V_t = V_oc − R_b·Σ d_s·i_s                           battery terminal voltage (sag)
-    τ_s = η·g_s·G·k_t·i_s                                wheel torque of the side
+    V_t = V_oc − R_b·i_b,  i_b = Σ d_s·i_s               battery terminal voltage (sag)
+    τ_s = η·g_s·G·k_t·i_s    while i_s·Ω_s ≥ 0           wheel torque of the side: the motor drives
+    τ_s = g_s·G·k_t·i_s / η  while i_s·Ω_s < 0           the wheels drive the motor (braking)
+
+The gearbox loses (1 − η) of the power through it in either direction: driving, the wheels get η
+of the motor's mechanical power; back-driven (braking, or the wheels turned against the
+current), the motor gets η of what the wheels give, so the wheels must give 1/η of it.
 
 While driving (d ≠ 0) the bridge switches between the supply and a short (slow decay), so
 the averaged motor voltage is d·V_t and the back-EMF acts all the time. At zero duty (or below
@@ -14,10 +19,17 @@ the dead-band) the driver either keeps shorting the motor — ``brake``: i = −
 robot — or disables the bridge — ``coast``: the motor floats, β = 0, no current. The battery
 supplies Σ d_s·i_s (negative: regeneration into the pack). V_t is solved in
 closed form from the two linear current equations before the current limit applies.
+
+The current limit acts while a side is driven (d ≠ 0): the driver then chops to hold i_max, so
+that side's motor sees R_s·i_s + β·E_s, and the battery supplies that times i_s (not d·V_t·i_s:
+the chopping lowers the duty). V_t then solves a quadratic (the saturated sides draw a fixed
+power, the others a current linear in V_t). A shorted motor at zero duty (brake) is not limited:
+its current −E/R flows through the low side, not through the driver's sense resistor.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from sonarfollow.envs.config import MotorConfig
@@ -77,7 +89,9 @@ class Drive:
     """Open-circuit pack voltage V_oc [V]."""
     battery_r_ohm: float
     torque_per_amp: tuple[float, float]
-    """η·g_s·G·k_t per side [N·m/A]."""
+    """η·g_s·G·k_t per side [N·m/A]: the motor drives the wheels (i·Ω ≥ 0)."""
+    torque_per_amp_back: tuple[float, float]
+    """g_s·G·k_t/η per side [N·m/A]: the wheels drive the motor (i·Ω < 0)."""
     emf: tuple[float, float]
     """g_s·G·k_e per side [V·s/rad]."""
     resistance_ohm: tuple[float, float]
@@ -101,6 +115,7 @@ class Drive:
             battery_v=cfg.battery_v if battery_v is None else battery_v,
             battery_r_ohm=cfg.battery_internal_resistance_ohm if battery_r_ohm is None else battery_r_ohm,
             torque_per_amp=tuple(ks * cfg.efficiency * g * cfg.torque_constant_nm_per_a for ks in k),
+            torque_per_amp_back=tuple(ks * g * cfg.torque_constant_nm_per_a / cfg.efficiency for ks in k),
             emf=tuple(ks * g * cfg.back_emf_v_s_per_rad for ks in k),
             resistance_ohm=tuple(r * cfg.resistance_ohm for r in rs),
             current_limit_a=cfg.current_limit_a,
@@ -127,18 +142,38 @@ class Drive:
         il = (dl * vt - el) / rl
         ir = (dr * vt - er) / rr
         lim = self.current_limit_a
-        sl = il > lim or il < -lim
-        sr = ir > lim or ir < -lim
+        sl = (il > lim or il < -lim) and dl != 0.0
+        sr = (ir > lim or ir < -lim) and dr != 0.0
         if sl or sr:
-            il = max(-lim, min(lim, il))
-            ir = max(-lim, min(lim, ir))
-            ib = dl * il + dr * ir
-            vt = self.battery_v - self.battery_r_ohm * ib
+            # the saturated sides draw (R·i + E)·i at i = ±i_max; the others (d·V_t − E)/R:
+            # V_t·i_b = P_sat + V_t·Σ_free d·i  ->  q·V_t² − p·V_t + R_b·P_sat = 0
+            p_sat, a, b = 0.0, 0.0, 0.0
+            if sl:
+                il = max(-lim, min(lim, il))
+                p_sat = (rl * il + el) * il
+            else:
+                a, b = dl * dl / rl, dl * el / rl
+            if sr:
+                ir = max(-lim, min(lim, ir))
+                p_sat = p_sat + (rr * ir + er) * ir
+            else:
+                a, b = a + dr * dr / rr, b + dr * er / rr
+            q = 1.0 + self.battery_r_ohm * a
+            p = self.battery_v + self.battery_r_ohm * b
+            disc = p * p - 4.0 * q * self.battery_r_ohm * p_sat
+            vt = (p + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * q)
+            if not sl:
+                il = (dl * vt - el) / rl
+            if not sr:
+                ir = (dr * vt - er) / rr
+            ib = p_sat / vt + (0.0 if sl else dl * il) + (0.0 if sr else dr * ir)
             return il, ir, sl, sr, vt, ib
         return il, ir, sl, sr, vt, dl * il + dr * ir
 
-    def damping(self, dl: float, dr: float) -> tuple[float, float]:
-        """−∂τ_s/∂Ω_s per side (unsaturated, battery coupling neglected) [N·m·s/rad]."""
+    def damping(self, dl: float, dr: float, back: bool = False) -> tuple[float, float]:
+        """−∂τ_s/∂Ω_s per side (unsaturated, battery coupling neglected) [N·m·s/rad], driving
+        or (``back``) back-driven."""
         bl, br = ((1.0 if dl else 0.0), (1.0 if dr else 0.0)) if self.coast else (1.0, 1.0)
-        (kl, kr), (el, er), (rl, rr) = self.torque_per_amp, self.emf, self.resistance_ohm
+        (kl, kr) = self.torque_per_amp_back if back else self.torque_per_amp
+        (el, er), (rl, rr) = self.emf, self.resistance_ohm
         return kl * bl * el / rl, kr * br * er / rr

@@ -7,7 +7,8 @@ the gearbox, inertia J_s = 2·J_wheel + G²·J_rotor). Per physics step of h sec
 
 1. The motor torques τ_s (``motor.Drive``) at the start of the step drive the wheels, with the
    back-EMF damping taken implicitly (J_eff = J_s + h·k_t·k_e/R), which is unconditionally
-   stable for any h.
+   stable for any h. Whether the gearbox is driven or back-driven (its efficiency η multiplies
+   or divides the torque) is decided by the sign of i·Ω at the start of the step.
 2. Friction is exact Coulomb friction, solved as impulses at the velocity level (no smoothing
    constant k_s, so no threshold that depends on one): each of six friction "contacts" gets the
    impulse that brings its slip velocity to zero at the end of the step, clipped to its
@@ -61,6 +62,21 @@ with 1.2, 2 sweeps drift as little from a converged solve as 4 plain ones (tests
 6 s of random driving; 2 sweeps keep the env above 10,000 steps/s)."""
 TOL2 = 1e-24
 """Squared velocity change of a sweep below which the friction solve has converged."""
+BACK_DRIVE_MIN_RAD_S = 0.05
+"""Wheel speed [rad/s] (2 mm/s at the wheel) below which a side counts as driven, not back-driven,
+whatever the sign of i·Ω: a wheel held by stiction creeps at ±10⁻⁶…10⁻³ rad/s in the solve, and
+the gearbox's η must not flip to 1/η with that creep (the power through it is nil there)."""
+
+
+class Solver(NamedTuple):
+    """The step's numerical constants, as the compiled core reads them (by these names)."""
+
+    sor: float = SOR
+    tol2: float = TOL2
+    back_drive_min_rad_s: float = BACK_DRIVE_MIN_RAD_S
+
+
+SOLVER = Solver()
 
 
 def inverse_kinematics(v_m_s: float, w_rad_s: float, half_track_m: float, wheel_radius_m: float):
@@ -127,10 +143,14 @@ class Held(NamedTuple):
     dl: float
     dr: float
     cl: float
-    """−∂τ_L/∂Ω_L, the implicit back-EMF damping of the left side [N·m·s/rad]."""
+    """−∂τ_L/∂Ω_L, the implicit back-EMF damping of the left side, driving [N·m·s/rad]."""
     cr: float
+    cl_back: float
+    """The same, back-driven (the torque per ampere over η instead of times η)."""
+    cr_back: float
     sides: tuple
-    """Per side, for (unsaturated, saturated) current: (J_eff, 1/J_eff, traction effective mass)."""
+    """Per side, for (unsaturated, saturated, unsaturated back-driven) current: (J_eff, 1/J_eff,
+    traction effective mass)."""
     bounds: tuple[float, float, float, float]
     """Impulse bounds: traction, lateral rear, lateral front, axle."""
     w_lb: float
@@ -142,13 +162,14 @@ def hold(p: Params, duty_l: float, duty_r: float, h: float) -> Held:
     drive = p.drive
     dl, dr = drive.effective_duty(duty_l), drive.effective_duty(duty_r)
     cl, cr = drive.damping(dl, dr)
+    cbl, cbr = drive.damping(dl, dr, back=True)
     im, ii = 1.0 / p.mass_kg, 1.0 / p.inertia
     base = im + p.c * p.c * ii
     j0, rr = p.j_side, p.r * p.r
-    jl, jr = j0 + h * cl, j0 + h * cr
+    jl, jr, jbl, jbr = j0 + h * cl, j0 + h * cr, j0 + h * cbl, j0 + h * cbr
     sat = (j0, 1.0 / j0, 1.0 / (base + rr / j0))
-    return Held(dl, dr, cl, cr,
-                (((jl, 1.0 / jl, 1.0 / (base + rr / jl)), sat), ((jr, 1.0 / jr, 1.0 / (base + rr / jr)), sat)),
+    eff = lambda j: (j, 1.0 / j, 1.0 / (base + rr / j))  # noqa: E731
+    return Held(dl, dr, cl, cr, cbl, cbr, ((eff(jl), sat, eff(jbl)), (eff(jr), sat, eff(jbr))),
                 (h * p.traction_n, h * p.lateral_rear_n, h * p.lateral_front_n, h * p.axle_nm),
                 im + p.a * p.a * ii, im + p.b * p.b * ii)
 
@@ -168,13 +189,19 @@ def substep(p: Params, k: Held, s: State, vx: float, vy: float, w: float, h: flo
     else:
         il, ir, sat_l, sat_r, vt, ib = drive.currents(dl, dr, wl, wr)
     p_start = vt * ib
-    kl, kr = drive.torque_per_amp
-    jl, ijl, m_tl = k.sides[0][sat_l]
-    jr, ijr, m_tr = k.sides[1][sat_r]
+    # back-driven (i·Ω < 0: the wheels turn the motor against its current): torque / η
+    back_l = il * wl < 0.0 and abs(wl) > BACK_DRIVE_MIN_RAD_S
+    back_r = ir * wr < 0.0 and abs(wr) > BACK_DRIVE_MIN_RAD_S
+    kl = drive.torque_per_amp_back[0] if back_l else drive.torque_per_amp[0]
+    kr = drive.torque_per_amp_back[1] if back_r else drive.torque_per_amp[1]
+    cl = k.cl_back if back_l else k.cl
+    cr = k.cr_back if back_r else k.cr
+    jl, ijl, m_tl = k.sides[0][1 if sat_l else (2 if back_l else 0)]
+    jr, ijr, m_tr = k.sides[1][1 if sat_r else (2 if back_r else 0)]
     # the drive torque with its damping part implicit: J_eff·Ω⁺ = J·Ω + h·τ(Ω) + h·c·Ω
     j0 = p.j_side
-    wl = (j0 * wl + h * (kl * il + (0.0 if sat_l else k.cl * wl))) * ijl
-    wr = (j0 * wr + h * (kr * ir + (0.0 if sat_r else k.cr * wr))) * ijr
+    wl = (j0 * wl + h * (kl * il + (0.0 if sat_l else cl * wl))) * ijl
+    wr = (j0 * wr + h * (kr * ir + (0.0 if sat_r else cr * wr))) * ijr
     im, ii = 1.0 / p.mass_kg, 1.0 / p.inertia
     c, a, b, r = p.c, p.a, p.b, p.r
     # a rolling tyre: the lateral force grows with the slip angle v_y/|v_x| and saturates at
@@ -290,22 +317,16 @@ class PyCore:
         self._state = State(float(wl), float(wr), tuple(float(x) for x in impulses))
 
 
-def core_args(p: Params) -> tuple[tuple, tuple, tuple]:
-    """The arguments of the compiled ``Core``: the params, the drive and the solver's constants,
-    in the order ``_core.c`` reads them (the one place that lists them)."""
-    d = p.drive
-    return ((p.mass_kg, p.inertia, p.r, p.c, p.a, p.b, p.j_side, p.traction_n, p.lateral_rear_n, p.lateral_front_n,
-             p.axle_nm, p.slip_angle_rad, p.iterations),
-            (d.battery_v, d.battery_r_ohm, *d.torque_per_amp, *d.emf, *d.resistance_ohm, d.current_limit_a,
-             d.deadband_duty, d.coast),
-            (SOR, TOL2))
+def make_compiled_core(params: Params):
+    """The compiled ``Core`` for ``params``: it reads them, and their drive, by field name."""
+    return core.compiled.Core(params, SOLVER)
 
 
 def make_core(params: Params):
     """A fresh core (zero wheel state, no duty held) for ``params``: compiled or the reference
     (:func:`sonarfollow.envs.core.choice`)."""
     if core.choice() == "compiled":
-        return core.compiled.Core(*core_args(params))
+        return make_compiled_core(params)
     return PyCore(params)
 
 

@@ -180,11 +180,14 @@ def draw_randomization(cfg: EnvConfig, rng: np.random.Generator) -> Randomized:
         return nominal if iv is None else iv[0] + (iv[1] - iv[0]) * x
 
     k, rs = mc.side_constant_scale, mc.side_resistance_scale
+    traction = 1.0 + r.traction_frac * u[2]
     return Randomized(
         nominal=False,
         mass_scale=1.0 + r.mass_frac * u[0],
-        friction_scale=1.0 + r.friction_frac * u[1],
-        traction_scale=1.0 + r.traction_frac * u[2],
+        # the same rubber on the same floor: lateral and rolling friction follow the traction
+        # draw, within friction_frac of it (a robot that grips less also skids more easily)
+        friction_scale=traction * (1.0 + r.friction_frac * u[1]),
+        traction_scale=traction,
         motor_constant_scale=(k[0] * (1.0 + r.motor_constant_frac * u[3]), k[1] * (1.0 + r.motor_constant_frac * u[4])),
         resistance_scale=(rs[0] * (1.0 + r.resistance_frac * u[5]), rs[1] * (1.0 + r.resistance_frac * u[6])),
         gearbox_scale=1.0 + r.gearbox_friction_frac * u[7],

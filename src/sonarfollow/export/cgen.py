@@ -328,7 +328,7 @@ def render_header(q: QuantModel, tool: str, model_sha256: str, model_path: str) 
         f"#define SF_POLICY_MODEL_BYTES {model_bytes(q)}u",
         f"#define SF_POLICY_ACC24 {int(acc24(q))} /* the first layer in 24-bit accumulators on the AVR */",
         "",
-        "/* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */",
+        "/* the observation the policy was trained on (sonarfollow/contract/features.py): sf_inputs.c builds it */",
         *render_features(q.inputs),
         "",
         "/* Bounds of the integer inputs the firmware builds (int16, and int on the AVR is 16 bits):",
@@ -464,7 +464,7 @@ def render_features(spec: ObservationSpec) -> list[str]:
     lines = [f"#define SF_OBS_N {spec.n}", f"#define SF_OBS_HISTORY {spec.history}",
              f"#define SF_OBS_MEMORY_PERIODS {spec.memory_periods}",
              f'#define SF_OBS_SIGNATURE "{spec.signature()}"',
-             "/* X(kind, side, lag, raw_max, gain): the inputs in order, see sonarfollow/contract.py */",
+             "/* X(kind, side, lag, raw_max, gain): the inputs in order, see sonarfollow/contract/features.py */",
              "#define SF_OBS_FEATURES(X) \\"]
     for f in spec.features:
         lines.append(f"    X(SF_FEAT_{f.kind}, {f.side}, {f.lag}, {f.raw_max}, {f.gain}) /* {f.name} */ \\")

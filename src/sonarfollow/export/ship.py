@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from sonarfollow.common.paths import GENERATED_DIR
+from sonarfollow.common.paths import GENERATED_DIR, SHIPPED_REPORT_DIR as SHIPPED_REPORT, require_checkout
 from sonarfollow.export.actor import DEFAULT_MODEL, resolve_model
 from sonarfollow.export.cgen import HEADER_NAME
 from sonarfollow.export.export import ExportError, build_c_export, write_atomic
@@ -27,14 +27,16 @@ def ship(run_dir: str | Path, allow_unfinished: bool = False) -> tuple[Path, Pat
     the Uno cannot hold (or any other export error) changes nothing; then the model, its record,
     its config and the header with its JSON replace the old set as one unit
     (:func:`~sonarfollow.export.export.write_atomic`). The model and config are read once; a
-    run still writing them (a training under way) is refused. The shipped report (``report/``
-    beside the model: the evaluations made for the policy shipped before, which nothing
-    regenerates in place) is moved aside to ``report.before-<its model's sha256[:8]>/``, not
-    left to describe a policy that is no longer the one shipped.
+    run still writing them (a training under way) is refused. The shipped report
+    (``docs/experiments/shipped-policy/``: the evaluations made for the policy shipped before,
+    which nothing regenerates in place) is moved aside to ``shipped-policy.before-<its model's
+    sha256[:8]>/``, not left to describe a policy that is no longer the one shipped. Shipping
+    writes into the source tree: it runs from a checkout, not from an installed wheel.
 
     A run whose training did not finish (its ``meta.json`` status: running, killed?, failed,
     interrupted; ``sonarfollow.common.runstate``) is refused unless ``allow_unfinished``: its
     ``best_model.zip`` may be the step-0 model or a periodic best its finalists never confirmed."""
+    require_checkout("sonarfollow ship")
     run = Path(run_dir)
     model = resolve_model(run)
     for need in ("meta.json", "config.yaml"):  # everything read before anything is replaced
@@ -67,9 +69,9 @@ def ship(run_dir: str | Path, allow_unfinished: bool = False) -> tuple[Path, Pat
     old_sha = hashlib.sha256(DEFAULT_MODEL.read_bytes()).hexdigest()[:8] if DEFAULT_MODEL.is_file() else "none"
     write_atomic({DEFAULT_MODEL: model_bytes, dest / "record.json": dumps(record), dest / "config.yaml": config_text,
                   GENERATED_DIR / HEADER_NAME: header, GENERATED_DIR / "policy.json": dumps(export_meta)})
-    report, moved = dest / "report", None
-    if report.is_dir() and old_sha != export_meta["model_sha256"][:8]:
-        moved = dest / f"report.before-{old_sha}"
+    report, moved = SHIPPED_REPORT, None
+    if report is not None and report.is_dir() and old_sha != export_meta["model_sha256"][:8]:
+        moved = report.with_name(f"{report.name}.before-{old_sha}")
         if moved.exists():
             raise ExportError(f"shipped {DEFAULT_MODEL}, but {report} (the previous policy's) could not be moved "
                               f"aside: {moved} exists")

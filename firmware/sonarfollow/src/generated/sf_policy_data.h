@@ -27,12 +27,12 @@
 #define SF_POLICY_MODEL_BYTES 860u
 #define SF_POLICY_ACC24 1 /* the first layer in 24-bit accumulators on the AVR */
 
-/* the observation the policy was trained on (sonarfollow/contract.py): sf_inputs.c builds it */
+/* the observation the policy was trained on (sonarfollow/contract/features.py): sf_inputs.c builds it */
 #define SF_OBS_N 12
 #define SF_OBS_HISTORY 3
 #define SF_OBS_MEMORY_PERIODS 50
 #define SF_OBS_SIGNATURE "bbca9922"
-/* X(kind, side, lag, raw_max, gain): the inputs in order, see sonarfollow/contract.py */
+/* X(kind, side, lag, raw_max, gain): the inputs in order, see sonarfollow/contract/features.py */
 #define SF_OBS_FEATURES(X) \
     X(SF_FEAT_RANGE, 0, 0, 5800, 1) /* range_l_0 */ \
     X(SF_FEAT_RANGE, 1, 0, 5800, 1) /* range_r_0 */ \

@@ -15,7 +15,7 @@ robot:                              # the follower, Seeed Skeleton Bot 4WD Hercu
   cg_to_rear_axle_m: 0.08           # [published] a, wheels at x ±0.08 m (SPEC §5)
   cg_to_front_axle_m: 0.08          # [published] b
   wheel_inertia_kg_m2: 4.0e-5       # [estimate] one 50 g RC wheel, ½·m·r²
-  mu_rolling: 0.05                  # [estimate] μ_s, rolling resistance (a coasting robot rolls ~27 cm from 0.5 m/s)
+  mu_rolling: 0.05                  # [estimate] μ_s, rolling resistance (a coasting robot rolls 156 mm from 0.5 m/s)
   mu_lateral: 0.60                  # [estimate] μ_l, lateral skid friction (rubber on floor; turning threshold μ_l·m·g·a ≈ 1.2 N·m)
   mu_traction: 0.75                 # [published] μ_t, traction limit: rubber on indoor floors gives 6–9 m/s² (SPEC §6)
   lateral_slip_angle_rad: 0.1       # [published] rubber tyres saturate their lateral force at ~5–10° slip angle
@@ -72,7 +72,7 @@ leader:                             # the robot being followed (SPEC §4)
   start_gap_m: 0.7                  # [design] initial bumper-to-leader gap
   start_lateral_jitter_m: 0.05      # [design] seeded uniform jitter of the start
   start_heading_jitter_deg: 5.0
-  max_speed_m_s: 0.70               # [design] up to the follower's top speed (0.75 m/s)
+  max_speed_m_s: 0.70               # [design] near the nominal follower's top speed (0.7185 m/s; randomised robots: 0.59–0.80, see scenarios.py)
 
 world:
   arena_half_size_m: null           # null: open floor; a number: square walls at ±this
@@ -92,7 +92,7 @@ reward:                             # weights of the named terms in info["reward
   search_speed_m_s: 0.25            # [design] the search speed rewarded (the S-path controller's)
   search_max_yaw_rate_rad_s: 0.5    # [design] yaw rate [rad/s] at which the search term is 0 (search straight ahead)
 
-observation:                        # the policy's inputs, defined in sonarfollow/contract.py
+observation:                        # the policy's inputs, defined in sonarfollow/contract/features.py
   history: 3                        # `ranges`: the latest reading pair and the 2 before it
   features: [ranges, prev_duty, since_echo, last_range]  # input groups, in order (12 inputs)
   echo_memory_periods: 50           # `since_echo` saturates here (50 periods = 3 s)
@@ -101,7 +101,7 @@ randomization:                      # domain randomisation, seeded, off here (no
   enabled: false                    # configs/env/randomized.yaml turns it on (training does by default)
   ranges:
     mass_frac: 0.2
-    friction_frac: 0.3
+    friction_frac: 0.1
     traction_frac: 0.0
     motor_constant_frac: 0.0
     resistance_frac: 0.0

@@ -8,8 +8,8 @@ randomization:
   enabled: true
   ranges:
     mass_frac: 0.2                  # [estimate] ±20 %: battery choice, payload
-    friction_frac: 0.3              # [estimate] ±30 % μ_lateral and μ_rolling: floors differ (the turning threshold with them)
-    traction_frac: 0.15             # [published] μ_t 0.64–0.86: 6–9 m/s² on indoor floors (SPEC §6)
+    traction_frac: 0.15             # [published] μ_t 0.64–0.86: 6–9 m/s² on indoor floors (SPEC §6); μ_l and μ_rolling follow it
+    friction_frac: 0.1              # [estimate] ±10 % μ_lateral and μ_rolling around the traction draw (the same rubber on the same floor)
     motor_constant_frac: 0.08       # [estimate] ±8 % k_t = k_e per side, drawn per side: motors never match
     resistance_frac: 0.15           # [estimate] ±15 % armature resistance per side (winding, temperature)
     gearbox_friction_frac: 0.5      # [estimate] ±50 % gearbox stiction

@@ -1,7 +1,7 @@
 /* sonarfollow.envs._core.step_envs — the batched env's step compiled: for each env of the batch,
  * SonarFollowEnv.step_clipped (envs/sonar_follow.py) on a compiled world, in one call: the
  * period (sf_leader_period: World.step_period's compiled path), the readings pushed into the
- * env's InputState (contract.py: InputState.push), the previous duty, the ground truth
+ * env's InputState (contract/features.py: InputState.push), the previous duty, the ground truth
  * (World.truth), the named reward terms (SonarFollowEnv._rewards, _search_score), their sum,
  * the episode's end and the info dict (SonarFollowEnv._info), the observation written into the
  * batch's (N, n) float32 array (InputState.observation's plan).

@@ -19,6 +19,7 @@
 #include "_core.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 
 typedef struct { double x, y; } Vect; /* Chipmunk's cpVect (cpFloat is double in pymunk) */
@@ -27,21 +28,20 @@ typedef double (*get_double_fn)(void *);
 typedef void (*set_vect_fn)(void *, Vect);
 typedef void (*set_double_fn)(void *, double);
 
-typedef struct {
-    /* robot.Params */
-    double mass, inertia, r, c, a, b, j_side, traction_n, lateral_rear_n, lateral_front_n, axle_nm, slip_angle;
+typedef struct { /* the fields of robot.Params and its motor.Drive, by their Python names (read by name) */
+    double mass_kg, inertia, r, c, a, b, j_side, traction_n, lateral_rear_n, lateral_front_n, axle_nm, slip_angle_rad;
     long iterations;
-    double sor, tol2; /* robot.SOR and robot.TOL2: the reference's constants, passed in */
-    /* motor.Drive */
-    double battery_v, battery_r, torque_l, torque_r, emf_l, emf_r, res_l, res_r, current_limit, deadband;
+    double battery_v, battery_r_ohm, torque_per_amp[2], torque_per_amp_back[2], emf[2], resistance_ohm[2];
+    double current_limit_a, deadband_duty;
     int coast;
+    double sor, tol2, back_drive_min_rad_s; /* robot.Solver: the reference's constants, passed in */
 } Params;
 
 typedef struct { double il, ir, vt, ib; int sl, sr; } Currents;
 
 typedef struct {  /* robot.Held, and the h it was computed for */
-    double h, dl, dr, cl, cr;
-    double side[2][2][3]; /* [side][saturated][J_eff, 1/J_eff, traction effective mass] */
+    double h, dl, dr, cl, cr, cl_back, cr_back;
+    double side[2][3][3]; /* [side][unsaturated, saturated, unsaturated back-driven][J_eff, 1/J_eff, traction mass] */
     double bt, blb, blf, bax, w_lb, w_lf;
 } Held;
 
@@ -74,12 +74,12 @@ static inline double py_clip(double x, double lim) {
 static inline double clamp_cond(double n, double b) { return n > b ? b : (n < -b ? -b : n); }
 
 static inline double effective_duty(const Params *p, double duty) {
-    return (-p->deadband < duty && duty < p->deadband) ? 0.0 : duty;
+    return (-p->deadband_duty < duty && duty < p->deadband_duty) ? 0.0 : duty;
 }
 
 /* motor.Drive.currents */
 static void currents(const Params *p, double dl, double dr, double wl, double wr, Currents *o) {
-    double rl = p->res_l, rr = p->res_r, el = p->emf_l, er = p->emf_r;
+    double rl = p->resistance_ohm[0], rr = p->resistance_ohm[1], el = p->emf[0], er = p->emf[1];
     if (p->coast) {
         el = (dl != 0.0) ? el * wl : 0.0;
         er = (dr != 0.0) ? er * wr : 0.0;
@@ -89,17 +89,37 @@ static void currents(const Params *p, double dl, double dr, double wl, double wr
     }
     double a = dl * dl / rl + dr * dr / rr;
     double b = dl * el / rl + dr * er / rr;
-    double vt = (p->battery_v + p->battery_r * b) / (1.0 + p->battery_r * a);
+    double vt = (p->battery_v + p->battery_r_ohm * b) / (1.0 + p->battery_r_ohm * a);
     double il = (dl * vt - el) / rl;
     double ir = (dr * vt - er) / rr;
-    double lim = p->current_limit;
-    int sl = il > lim || il < -lim;
-    int sr = ir > lim || ir < -lim;
-    if (sl || sr) {
-        il = py_clip(il, lim);
-        ir = py_clip(ir, lim);
-        double ib = dl * il + dr * ir;
-        vt = p->battery_v - p->battery_r * ib;
+    double lim = p->current_limit_a;
+    int sl = (il > lim || il < -lim) && dl != 0.0;
+    int sr = (ir > lim || ir < -lim) && dr != 0.0;
+    if (sl || sr) { /* Drive.currents: the saturated sides draw (R i + E) i, V_t from the quadratic */
+        double p_sat = 0.0;
+        a = 0.0;
+        b = 0.0;
+        if (sl) {
+            il = py_clip(il, lim);
+            p_sat = (rl * il + el) * il;
+        } else {
+            a = dl * dl / rl;
+            b = dl * el / rl;
+        }
+        if (sr) {
+            ir = py_clip(ir, lim);
+            p_sat = p_sat + (rr * ir + er) * ir;
+        } else {
+            a = a + dr * dr / rr;
+            b = b + dr * er / rr;
+        }
+        double q = 1.0 + p->battery_r_ohm * a;
+        double pp = p->battery_v + p->battery_r_ohm * b;
+        double disc = pp * pp - 4.0 * q * p->battery_r_ohm * p_sat;
+        vt = (pp + sqrt(disc > 0.0 ? disc : 0.0)) / (2.0 * q);
+        if (!sl) il = (dl * vt - el) / rl;
+        if (!sr) ir = (dr * vt - er) / rr;
+        double ib = p_sat / vt + (sl ? 0.0 : dl * il) + (sr ? 0.0 : dr * ir);
         o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = ib;
         return;
     }
@@ -114,16 +134,21 @@ static void hold(const Params *p, double duty_l, double duty_r, double h, Held *
         bl = (dl != 0.0) ? 1.0 : 0.0;
         br = (dr != 0.0) ? 1.0 : 0.0;
     }
-    double cl = p->torque_l * bl * p->emf_l / p->res_l, cr = p->torque_r * br * p->emf_r / p->res_r;
-    double im = 1.0 / p->mass, ii = 1.0 / p->inertia;
+    double cl = p->torque_per_amp[0] * bl * p->emf[0] / p->resistance_ohm[0],
+           cr = p->torque_per_amp[1] * br * p->emf[1] / p->resistance_ohm[1];
+    double cbl = p->torque_per_amp_back[0] * bl * p->emf[0] / p->resistance_ohm[0],
+           cbr = p->torque_per_amp_back[1] * br * p->emf[1] / p->resistance_ohm[1];
+    double im = 1.0 / p->mass_kg, ii = 1.0 / p->inertia;
     double base = im + p->c * p->c * ii;
     double j0 = p->j_side, rr = p->r * p->r;
-    double jl = j0 + h * cl, jr = j0 + h * cr;
-    k->h = h; k->dl = dl; k->dr = dr; k->cl = cl; k->cr = cr;
-    k->side[0][0][0] = jl; k->side[0][0][1] = 1.0 / jl; k->side[0][0][2] = 1.0 / (base + rr / jl);
-    k->side[1][0][0] = jr; k->side[1][0][1] = 1.0 / jr; k->side[1][0][2] = 1.0 / (base + rr / jr);
+    double j[2][3] = {{j0 + h * cl, j0, j0 + h * cbl}, {j0 + h * cr, j0, j0 + h * cbr}};
+    k->h = h; k->dl = dl; k->dr = dr; k->cl = cl; k->cr = cr; k->cl_back = cbl; k->cr_back = cbr;
     for (int s = 0; s < 2; s++) {
-        k->side[s][1][0] = j0; k->side[s][1][1] = 1.0 / j0; k->side[s][1][2] = 1.0 / (base + rr / j0);
+        for (int m = 0; m < 3; m++) {
+            k->side[s][m][0] = j[s][m];
+            k->side[s][m][1] = 1.0 / j[s][m];
+            k->side[s][m][2] = 1.0 / (base + rr / j[s][m]);
+        }
     }
     k->bt = h * p->traction_n; k->blb = h * p->lateral_rear_n; k->blf = h * p->lateral_front_n; k->bax = h * p->axle_nm;
     k->w_lb = im + p->a * p->a * ii;
@@ -143,17 +168,23 @@ static double substep(Core *self, double *pvx, double *pvy, double *pw) {
     double il = st.il, ir = st.ir;
     int sat_l = st.sl, sat_r = st.sr;
     double p_start = st.vt * st.ib;
-    double kl = p->torque_l, kr = p->torque_r;
-    double jl = k->side[0][sat_l][0], ijl = k->side[0][sat_l][1], m_tl = k->side[0][sat_l][2];
-    double jr = k->side[1][sat_r][0], ijr = k->side[1][sat_r][1], m_tr = k->side[1][sat_r][2];
+    /* back-driven (i * omega < 0: the wheels turn the motor against its current): torque / eta */
+    int back_l = il * wl < 0.0 && fabs(wl) > p->back_drive_min_rad_s;
+    int back_r = ir * wr < 0.0 && fabs(wr) > p->back_drive_min_rad_s;
+    double kl = back_l ? p->torque_per_amp_back[0] : p->torque_per_amp[0];
+    double kr = back_r ? p->torque_per_amp_back[1] : p->torque_per_amp[1];
+    double cl = back_l ? k->cl_back : k->cl, cr = back_r ? k->cr_back : k->cr;
+    int ml = sat_l ? 1 : (back_l ? 2 : 0), mr = sat_r ? 1 : (back_r ? 2 : 0);
+    double jl = k->side[0][ml][0], ijl = k->side[0][ml][1], m_tl = k->side[0][ml][2];
+    double jr = k->side[1][mr][0], ijr = k->side[1][mr][1], m_tr = k->side[1][mr][2];
     double j0 = p->j_side;
-    wl = (j0 * wl + h * (kl * il + (sat_l ? 0.0 : k->cl * wl))) * ijl;
-    wr = (j0 * wr + h * (kr * ir + (sat_r ? 0.0 : k->cr * wr))) * ijr;
+    wl = (j0 * wl + h * (kl * il + (sat_l ? 0.0 : cl * wl))) * ijl;
+    wr = (j0 * wr + h * (kr * ir + (sat_r ? 0.0 : cr * wr))) * ijr;
     (void)jl; (void)jr;
-    double im = 1.0 / p->mass, ii = 1.0 / p->inertia;
+    double im = 1.0 / p->mass_kg, ii = 1.0 / p->inertia;
     double c = p->c, a = p->a, b = p->b, r = p->r;
     double bt = k->bt, blb = k->blb, blf = k->blf, bax = k->bax;
-    double alpha = p->slip_angle, g_lb, g_lf;
+    double alpha = p->slip_angle_rad, g_lb, g_lf;
     if (alpha > 0.0) {
         double roll = 0.5 * (fabs(vx - c * w) + fabs(vx + c * w)) * alpha;
         g_lb = roll / blb;
@@ -226,7 +257,7 @@ static double step_world(Core *self, double velx, double vely, double angle, dou
     double energy = substep(self, &nx, &ny, &nw);
     double d1 = nx - vx, d2 = ny - vy;
     double h = self->k.h;
-    double m_over_h = self->p.mass / h, i_over_h = self->p.inertia / h;
+    double m_over_h = self->p.mass_kg / h, i_over_h = self->p.inertia / h;
     *fx = m_over_h * (ca * d1 - sa * d2);
     *fy = m_over_h * (sa * d1 + ca * d2);
     *torque = i_over_h * (nw - wz);
@@ -247,19 +278,71 @@ static int check_positive(const char *name, double v) {
     return 0;
 }
 
+/* A field of robot.Params or motor.Drive, read by its Python name into the Params field of the
+ * same name: 'd' a float, '2' a pair of floats (left, right), 'l' an int, 'p' a bool. */
+typedef struct { const char *name; char kind; size_t offset; } Field;
+#define FIELD(kind, name) {#name, kind, offsetof(Params, name)}
+static const Field PARAMS_FIELDS[] = {
+    FIELD('d', mass_kg), FIELD('d', inertia), FIELD('d', r), FIELD('d', c), FIELD('d', a), FIELD('d', b),
+    FIELD('d', j_side), FIELD('d', traction_n), FIELD('d', lateral_rear_n), FIELD('d', lateral_front_n),
+    FIELD('d', axle_nm), FIELD('d', slip_angle_rad), FIELD('l', iterations)};
+static const Field DRIVE_FIELDS[] = {
+    FIELD('d', battery_v), FIELD('d', battery_r_ohm), FIELD('2', torque_per_amp), FIELD('2', torque_per_amp_back),
+    FIELD('2', emf), FIELD('2', resistance_ohm), FIELD('d', current_limit_a), FIELD('d', deadband_duty),
+    FIELD('p', coast)};
+static const Field SOLVER_FIELDS[] = {FIELD('d', sor), FIELD('d', tol2), FIELD('d', back_drive_min_rad_s)};
+
+static int read_fields(PyObject *o, const Field *fields, size_t n, Params *p, const char *what) {
+    for (size_t i = 0; i < n; i++) {
+        const Field *f = &fields[i];
+        char *dst = (char *)p + f->offset;
+        PyObject *v = PyObject_GetAttrString(o, f->name);
+        if (v == NULL) {
+            PyErr_Format(PyExc_TypeError, "Core: %s has no field %s", what, f->name);
+            return -1;
+        }
+        int bad = 0;
+        if (f->kind == 'd') {
+            *(double *)dst = PyFloat_AsDouble(v);
+            bad = PyErr_Occurred() != NULL;
+        } else if (f->kind == 'l') {
+            *(long *)dst = PyLong_AsLong(v);
+            bad = PyErr_Occurred() != NULL;
+        } else if (f->kind == 'p') {
+            int b = PyObject_IsTrue(v);
+            *(int *)dst = b;
+            bad = b < 0;
+        } else {
+            bad = !PyArg_ParseTuple(v, "dd", (double *)dst, (double *)dst + 1);
+        }
+        Py_DECREF(v);
+        if (bad) {
+            PyObject *type, *value, *tb;
+            PyErr_Fetch(&type, &value, &tb);
+            PyErr_Format(PyExc_TypeError, "Core: %s.%s: %S", what, f->name, value ? value : Py_None);
+            Py_XDECREF(type); Py_XDECREF(value); Py_XDECREF(tb);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 static int Core_init(Core *self, PyObject *args, PyObject *kwds) {
-    static char *kwlist[] = {"params", "drive", "solver", NULL};
+    static char *kwlist[] = {"params", "solver", NULL};
     Params *p = &self->p;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "(ddddddddddddl)(ddddddddddp)(dd)", kwlist, &p->mass, &p->inertia,
-                                     &p->r, &p->c, &p->a, &p->b, &p->j_side, &p->traction_n, &p->lateral_rear_n,
-                                     &p->lateral_front_n, &p->axle_nm, &p->slip_angle, &p->iterations,
-                                     &p->battery_v, &p->battery_r, &p->torque_l, &p->torque_r, &p->emf_l, &p->emf_r,
-                                     &p->res_l, &p->res_r, &p->current_limit, &p->deadband, &p->coast, &p->sor,
-                                     &p->tol2))
+    PyObject *params, *drive, *solver;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO", kwlist, &params, &solver)) return -1;
+    if (read_fields(params, PARAMS_FIELDS, sizeof PARAMS_FIELDS / sizeof *PARAMS_FIELDS, p, "params") ||
+        read_fields(solver, SOLVER_FIELDS, sizeof SOLVER_FIELDS / sizeof *SOLVER_FIELDS, p, "solver"))
         return -1;
-    if (check_positive("mass_kg", p->mass) || check_positive("inertia", p->inertia) ||
-        check_positive("j_side", p->j_side) || check_positive("drive.resistance_ohm[0]", p->res_l) ||
-        check_positive("drive.resistance_ohm[1]", p->res_r))
+    drive = PyObject_GetAttrString(params, "drive");
+    if (drive == NULL) return -1;
+    int bad = read_fields(drive, DRIVE_FIELDS, sizeof DRIVE_FIELDS / sizeof *DRIVE_FIELDS, p, "params.drive");
+    Py_DECREF(drive);
+    if (bad) return -1;
+    if (check_positive("mass_kg", p->mass_kg) || check_positive("inertia", p->inertia) ||
+        check_positive("j_side", p->j_side) || check_positive("drive.resistance_ohm[0]", p->resistance_ohm[0]) ||
+        check_positive("drive.resistance_ohm[1]", p->resistance_ohm[1]))
         return -1;
     if (p->iterations < 1) {
         PyErr_Format(PyExc_ValueError, "Core: iterations must be >= 1, got %ld", p->iterations);
