@@ -55,6 +55,7 @@ nav:
   - Telemetry: telemetry.md
   - Architecture: architecture.md
   - Observation inputs (generated): reference/inputs.md
+  - Scenarios (generated): reference/scenarios.md
   - Reliability and security: reliability.md
   - Benchmarks: performance.md
   - Experiments:

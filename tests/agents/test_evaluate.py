@@ -58,7 +58,11 @@ def test_metrics_json_is_strict_and_reads_back_never_reacquired_as_infinite(tmp_
     of ∞) and never has the absent leader in its beam in 7 s (an undefined RMS): both are null
     in metrics.json, which a strict parser takes, and read back the table printed from memory."""
     env_yaml = tmp_path / "short.yaml"
-    env_yaml.write_text("episode:\n  duration_s: 7.0\n  scenarios: [leaving_cones, absent_then_appearing]\n")
+    env_yaml.write_text("episode:\n  duration_s: 7.0\n  scenarios: [leaving_cones, absent_then_appearing]\n"
+                        # corners seen within the faces' beam to 1 m (what these two episodes were chosen
+                        # for: with the wider small-target beam the S-path keeps both leaders in view)
+                        "sonar:\n  corner_echo_range_m: 1.0\n  small_target_half_width_deg: [[0.15, 20.0], [0.45, 9.5], "
+                        "[1.45, 9.5], [2.6, 2.6]]\n")
     by = evaluate("s-path", str(env_yaml), seeds=1, workers=1, out_dir=tmp_path / "out")
     assert by["overall"]["reacquire_p90_s"] == math.inf and math.isnan(by["absent_then_appearing"]["in_beam_rms_m"])
     text = (tmp_path / "out" / "metrics.json").read_text()

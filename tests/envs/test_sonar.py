@@ -65,8 +65,9 @@ def test_target_outside_the_cone_gives_no_echo():
     cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0}})
     w = World(cfg, np.random.default_rng(0), "cruise")
     w.scenario.v = 0.0
-    # 1.5 m ahead but 0.6 m to the side: 22° off axis, outside the 7.5° half-cone
-    w.place_leader(1.5, 0.6)
+    # 1.5 m ahead but 0.9 m to the side: 31° off axis, outside the beam and, for its corners,
+    # outside the small-target beam (±20–25°)
+    w.place_leader(1.5, 0.9)
     res = w.step_period(0.0, 0.0)
     assert res.ticks == (NO_ECHO, NO_ECHO)
     assert not res.leader_visible
@@ -86,12 +87,12 @@ def test_a_leader_beyond_the_range_is_neither_read_nor_visible():
 
 
 def test_oblique_face_is_an_acoustic_mirror():
-    """The leader's rear face 1.2 m ahead: it echoes square-on and at 15°, not at 30° (> the
-    20° mirror limit; its corners are beyond the corner-echo range)."""
+    """The leader's rear face 1.7 m ahead: it echoes square-on and at 15°, not at 30° (> the
+    20° mirror limit; its corners are beyond the corner-echo range of 1.5 m)."""
     w = _quiet_world()
     reads = {}
     for deg in (0, 15, 30):
-        w.place_leader(0.15 + 1.2 + 0.15, 0.0, math.radians(deg))
+        w.place_leader(0.15 + 1.7 + 0.15, 0.0, math.radians(deg))
         reads[deg] = w.step_period(0.0, 0.0)
     assert reads[0].ticks[0] != NO_ECHO and reads[15].ticks[0] != NO_ECHO
     assert reads[30].ticks == (NO_ECHO, NO_ECHO) and reads[30].leader_visible
@@ -189,7 +190,11 @@ def test_dropouts_at_the_configured_rate():
 def test_crosstalk_when_fired_together_takes_the_shorter_path():
     # the left module faces a near wall, the right one a far wall: fired together,
     # the right one hears the left's echo first
-    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0, "fire_together": True},
+    # (corners seen within the faces' beam, to 1 m: the geometry this case was laid out for)
+    cfg = load_env_config(overrides={"sonar": {"noise_std_m": 0.0, "dropout_prob": 0.0, "fire_together": True,
+                                               "corner_echo_range_m": 1.0,
+                                               "small_target_half_width_deg": [[0.15, 20.0], [0.45, 9.5], [1.45, 9.5],
+                                                                               [2.6, 2.6]]},
                                      "world": {"obstacles": [
                                          {"x_m": 0.75, "y_m": 0.4, "width_m": 0.2, "height_m": 0.5},
                                          {"x_m": 2.5, "y_m": -0.3, "width_m": 0.2, "height_m": 0.5}]}})
@@ -226,20 +231,22 @@ def test_leader_echo_marks_readings_that_report_the_leader():
     w.place_leader(1.5, 0.0)
     res = w.step_period(0.0, 0.0)
     assert res.leader_echo == (True, True) and res.leader_visible
-    w.place_leader(1.5, 0.6)  # outside both cones: nothing echoes
+    w.place_leader(1.5, 0.9)  # outside both beams (its corners: both small-target beams): nothing echoes
     res = w.step_period(0.0, 0.0)
     assert res.leader_echo == (False, False) and not res.leader_visible
 
 
 def test_leader_echo_is_false_for_a_nearer_obstacle_in_the_same_cone():
-    # a thin post just off the left module's axis, nearer than the leader: some rays still
-    # reach the leader (visible), but the first return, and so the reading, is the post's
-    w = _quiet_world([{"x_m": 0.9, "y_m": 0.13, "width_m": 0.04, "height_m": 0.04}])
+    # a thin post off to the left, nearer than the leader: the left module hears its corner
+    # (17° off its axis: a small target), the right one does not (24.5°, beyond ±23°); the
+    # leader stays visible, but the left reading is the post's
+    w = _quiet_world([{"x_m": 0.9, "y_m": 0.30, "width_m": 0.04, "height_m": 0.04}])
     w.place_leader(2.0, 0.0)
     res = w.step_period(0.0, 0.0)
     assert res.leader_visible
     assert res.leader_echo[0] is False
-    assert res.ticks[0] == pytest.approx(w.sonar.path_to_ticks(2 * (0.88 - 0.15), 20.0), rel=0.01)
+    corner = math.hypot(0.88 - 0.15, 0.28 - w.cfg.sonar.baseline_m / 2)
+    assert res.ticks[0] == pytest.approx(w.sonar.path_to_ticks(2 * corner, 20.0), rel=0.01)
     assert res.leader_echo[1] is True
 
 

@@ -132,9 +132,14 @@ class SonarConfig(_Model):
     n_rays: int = Field(ge=1, le=64)
     """Rays of a datasheet-cone fan: only the bench's bare-pymunk floor casts them."""
     beam_half_width_deg: tuple[tuple[float, float], ...] = Field(min_length=1, max_length=16)
-    """(range [m], half-width [°]) points of the measured beam, piecewise linear in range."""
+    """(range [m], half-width [°]) points of the measured beam for faces (a flat panel held
+    square), piecewise linear in range."""
+    small_target_half_width_deg: tuple[tuple[float, float], ...] = Field(
+        default=((0.15, 22.0), (0.5, 22.0), (1.5, 20.0)), min_length=1, max_length=16)
+    """The beam for small targets (box corners, wheels, edges: they scatter back whatever their
+    orientation), (range [m], half-width [°]) points: wider than a face's."""
     corner_echo_range_m: float = _in(0.0, 10.0)
-    """Box corners echo as small targets within the beam out to this range (0: never)."""
+    """Box corners echo as small targets within the small-target beam out to this range (0: never)."""
     noise_edge_gain: float = _in(0.0, 20.0)
     """Noise σ grows by this factor × q² for an echo of weakness q (beam edge, mirror limit)."""
     dropout_edge_gain: float = _in(0.0, 100.0)
@@ -153,11 +158,12 @@ class SonarConfig(_Model):
     def _ranges(self) -> "SonarConfig":
         if self.max_range_m <= self.min_range_m:
             raise ValueError("max_range_m must exceed min_range_m")
-        pts = self.beam_half_width_deg
-        if any(not (0 <= r <= 10 and 0 < w < 90) for r, w in pts) or any(
-                b[0] <= a[0] for a, b in zip(pts, pts[1:])):
-            raise ValueError("beam_half_width_deg must be [range_m, deg] points with ranges in [0, 10] m, "
-                             "strictly increasing, and half-widths in (0, 90)°")
+        for key in ("beam_half_width_deg", "small_target_half_width_deg"):
+            pts = getattr(self, key)
+            if any(not (0 <= r <= 10 and 0 < w < 90) for r, w in pts) or any(
+                    b[0] <= a[0] for a, b in zip(pts, pts[1:])):
+                raise ValueError(f"{key} must be [range_m, deg] points with ranges in [0, 10] m, "
+                                 "strictly increasing, and half-widths in (0, 90)°")
         if self.max_range_m * 100 * self.us_per_cm / self.echo_tick_us > 65535:
             raise ValueError("max_range_m at echo_tick_us overflows the firmware's 16-bit tick count")
         return self

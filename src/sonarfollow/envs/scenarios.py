@@ -70,6 +70,14 @@ class Scenario:
     def command(self, t: float, pose: tuple[float, float, float] | None) -> tuple[float, float]:
         raise NotImplementedError
 
+    PEAK_SPEED_M_S: float | None = None
+    """The most this scenario's leader is ever commanded [m/s] (None: ``leader.max_speed_m_s``)."""
+
+    @classmethod
+    def peak_speed_m_s(cls, max_speed_m_s: float) -> float:
+        """The leader's stated peak speed: what the follower must be able to reach to keep it."""
+        return max_speed_m_s if cls.PEAK_SPEED_M_S is None else min(cls.PEAK_SPEED_M_S, max_speed_m_s)
+
     def compiled(self) -> tuple[str, tuple[float, ...]] | None:
         """The kind and parameters of this command transcribed in C (``_core.Leader``,
         ``envs/_period.c``), or None: the compiled loop calls :meth:`command` back."""
@@ -84,6 +92,10 @@ class Scenario:
 
 class Cruise(Scenario):
     name = "cruise"
+
+    @classmethod
+    def peak_speed_m_s(cls, max_speed_m_s: float) -> float:
+        return 0.45 * max_speed_m_s / 0.7
     purpose = 'steady straight driving: the tracking error at speed'
 
     def setup(self):
@@ -98,6 +110,7 @@ class Cruise(Scenario):
 
 class SCurve(Scenario):
     name = "s_curve"
+    PEAK_SPEED_M_S = 0.4
     purpose = 'continuous curves: lateral tracking of a leader that turns both ways'
 
     def setup(self):
@@ -117,6 +130,7 @@ class SCurve(Scenario):
 
 class StopAndGo(Scenario):
     name = "stop_and_go"
+    PEAK_SPEED_M_S = 0.45
     purpose = 'sudden stops and starts: holding the distance without hitting the leader'
 
     def setup(self):
@@ -138,6 +152,7 @@ class StopAndGo(Scenario):
 
 class SharpTurn(Scenario):
     name = "sharp_turn"
+    PEAK_SPEED_M_S = 0.35
     purpose = 'a sharp turn: keeping the leader in the narrow beams through it'
 
     def setup(self):
@@ -178,6 +193,7 @@ class SpeedRamp(Scenario):
 
 
 class AbsentThenAppearing(Scenario):
+    PEAK_SPEED_M_S = 0.35
     """The leader starts outside every cone, beside the follower's path, then drives across it
     and turns to lead."""
 
@@ -233,6 +249,7 @@ class LeavingCones(Scenario):
 
 
 class RoomPatrol(Scenario):
+    PEAK_SPEED_M_S = 0.4
     """In a room with furniture along the walls: the leader drives a loop, turning 90° toward
     the roomier side whenever a wall comes within ``turn_margin`` ahead. The room's size and
     offset and every piece of furniture are drawn from the seed, so the sonars see walls and
@@ -315,6 +332,7 @@ class RoomPatrol(Scenario):
 
 
 class RoomClutter(RoomPatrol):
+    PEAK_SPEED_M_S = 0.3
     """A smaller, fuller room; the leader slower, with stops."""
 
     name = "room_clutter"

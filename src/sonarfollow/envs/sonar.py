@@ -21,8 +21,9 @@ are those
 and the face's return is the nearest such point (distance grows monotonically away from the
 foot of the perpendicular, so it is the feasible point closest to the foot: the beam edge is
 found by a fixed-point iteration on θ(ρ) that converges to < 0.1 mm). The corners of boxes
-echo as small targets (diffraction, the leader's wheels and edges) within the beam out to
-``corner_echo_range_m``. The reading is the first echo over all faces and corners that is not
+echo as small targets (diffraction, the leader's wheels and edges) within the wider
+small-target beam (``small_target_half_width_deg``: a 3.3 × 3.8 cm plate aimed back is seen at
+±20–25° out to ~1.5 m) out to ``corner_echo_range_m``. The reading is the first echo over all faces and corners that is not
 shadowed by a nearer surface (a pymunk segment query, only where more than one object is
 around). Then: Gaussian range noise and random dropouts whose σ and odds grow with the echo's
 weakness q ∈ [0, 1] (how far off the beam axis and off square it came back); with
@@ -139,6 +140,9 @@ class SonarPair:
         self.ray_angles = tuple(0.0 if n == 1 else -cone / 2 + cone * k / (n - 1) for k in range(n))
         """The datasheet cone as a ray fan: only the bench's pymunk floor uses it."""
         self.beam = Beam(cfg.beam_half_width_deg, beam_scale)
+        self.small_beam = Beam(cfg.small_target_half_width_deg, beam_scale)
+        """What a small target (a corner) is seen within: wider than a face's beam."""
+        self.cull_rad = max(self.beam.max_rad, self.small_beam.max_rad)
         lim = cfg.max_incidence_deg if max_incidence_deg is None else max_incidence_deg
         self.tan_mirror = math.tan(math.radians(lim))
         self.corner_range_m = cfg.corner_echo_range_m if corner_echo_range_m is None else corner_echo_range_m
@@ -149,9 +153,9 @@ class SonarPair:
     def _compile(self):
         if core.choice() != "compiled":
             return None
-        b = self.beam
+        b, s = self.beam, self.small_beam
         return core.compiled.Sonar(self.cfg.max_range_m, self.corner_range_m, self.tan_mirror, b.r, b.th, b.slope,
-                                   b.max_rad, _BEAM_ITERATIONS, _BEAM_TOL_M)
+                                   self.cull_rad, _BEAM_ITERATIONS, _BEAM_TOL_M, s.r, s.th, s.slope)
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_compiled": None}  # rebuilt from the same tables on unpickling
@@ -259,13 +263,13 @@ class SonarPair:
         return rho, t, weak
 
     def corner_return(self, sx, sy, ux, uy, px, py):
-        """A corner as a small target: (range, weakness) if inside the beam and in range."""
+        """A corner as a small target: (range, weakness) if inside the small-target beam and in range."""
         dx, dy = px - sx, py - sy
         rho = math.hypot(dx, dy)
         if rho > self.corner_range_m or rho <= 0.0:
             return None
         off = abs(math.atan2(ux * dy - uy * dx, ux * dx + uy * dy))
-        th = self.beam(rho)
+        th = self.small_beam(rho)
         if off > th:
             return None
         return rho, off / th if th > 0 else 1.0
@@ -289,8 +293,9 @@ class SonarPair:
         cands = []
         seen = []  # a point of the leader inside the beam per front face
         pending = []  # static faces in front: (distance of their plane, order, face)
-        # the widest the beam gets: a face with both ends beyond one edge of it is culled
-        tmax = self.beam.max_rad
+        # the widest either beam gets (faces', small targets'): a face with both ends beyond one
+        # edge of it is culled
+        tmax = self.cull_rad
         cm, sm = math.cos(tmax), math.sin(tmax)
         bmx, bmy = ux * cm + uy * sm, uy * cm - ux * sm  # right edge direction (u rotated by −θ)
         bpx, bpy = ux * cm - uy * sm, uy * cm + ux * sm  # left edge

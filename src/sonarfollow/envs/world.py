@@ -17,7 +17,7 @@ import pymunk
 
 from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
-from sonarfollow.envs.robot import SkidSteer
+from sonarfollow.envs.robot import PyCore, SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
 from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, faces_of_box,
                                     faces_of_polygon)
@@ -361,6 +361,19 @@ class World:
         self.contacts = max(0, self.contacts - 1)
 
     # -- stepping ------------------------------------------------------------------------------
+    def top_speed_m_s(self) -> float:
+        """This robot's straight-line speed at full duty on both sides [m/s]: its own drive,
+        battery and friction, 2 s from rest on the Python reference core (the same figure
+        whichever core steps the world). Whether it can keep a leader depends on it."""
+        if getattr(self, "_top_speed", None) is None:
+            core = PyCore(self.robot.params)
+            core.hold(1.0, 1.0, self.h)
+            v = (0.0, 0.0, 0.0)
+            for _ in range(int(round(2.0 / self.h))):
+                v = core.step(*v)[:3]
+            self._top_speed = math.hypot(v[0], v[1])
+        return self._top_speed
+
     def body_velocity(self) -> tuple[float, float, float]:
         """Follower velocity in its own frame: (v_x, v_y, ω)."""
         b = self.body

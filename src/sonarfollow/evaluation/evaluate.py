@@ -109,7 +109,7 @@ HEADERS = {"track_err_median_m": "track err p50 [m]", "track_err_mean_m": "track
            "collision_rate": "collisions", "echo_frac": "echoed", "reacquire_median_s": "reacquire p50 [s]",
            "reacquire_p90_s": "reacquire p90 [s]", "dduty": "mean |Δduty|", "energy_j": "energy [J]",
            "in_beam_rms_m": "in-beam RMS [m]"}
-OVERALL = ("overall", "overall_trackable", "pooled")
+OVERALL = ("overall", "overall_trackable", "pooled", "feasible", "infeasible")
 """The rows of :func:`summarise_by_scenario` that are no scenario."""
 
 
@@ -133,9 +133,18 @@ class Episode:
     final_gap_m: float = math.nan
     dduty: float = 0.0
     energy_j: float = 0.0
+    leader_peak_m_s: float = 0.0
+    """The leader's fastest speed over the episode [m/s]."""
+    robot_top_m_s: float | None = None
+    """This episode's follower's straight-line top speed (``World.top_speed_m_s``) [m/s]."""
     trace: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
     """What the agent reports of itself (the firmware: cycles per inference and step)."""
+
+    @property
+    def feasible(self) -> bool:
+        """Whether this robot could physically follow: the leader never outran its top speed."""
+        return self.robot_top_m_s is None or self.leader_peak_m_s <= self.robot_top_m_s
 
     @property
     def track_err_m(self) -> float:
@@ -199,6 +208,9 @@ class Recorder:
         self.behind_run = self.behind_run + 1 if far else 0
         ep.left_behind |= self.near and self.behind_run >= self.run_steps
         ep.final_gap_m = float(gap)
+        lv = info.get("leader_velocity")  # (v_x, v_y, ω), world frame (hand-made steps may lack it)
+        if lv is not None:
+            ep.leader_peak_m_s = max(ep.leader_peak_m_s, math.hypot(lv[0], lv[1]))
         for k, v in zip(self.trace, (info["t_s"], gap, in_beam, vis, *info["follower_pose"][:2],
                                      *info["leader_pose"][:2], *action)):
             self.trace[k].append(float(v))
@@ -218,6 +230,7 @@ def run_episode(agent, env: SonarFollowEnv, scenario: str, seed: int) -> Episode
     agent.reset()
     observe = getattr(agent, "observe", None)  # agents that need more than the observation
     rec = Recorder(scenario, seed, env.cfg)
+    rec.ep.robot_top_m_s = env.world.top_speed_m_s()
     done = False
     while not done:
         if observe is not None:
@@ -327,6 +340,11 @@ def summarise_by_scenario(eps: list[Episode], bootstrap: int = BOOTSTRAP_RESAMPL
         out["overall_trackable"] = _mean_over([out[s] for s in trackable], [draws[s] for s in trackable],
                                               sum(out[s]["episodes"] for s in trackable))
     out["pooled"] = summarise(eps, bootstrap)
+    feasible = [e for e in eps if e.feasible]
+    if len(feasible) < len(eps):  # some leader outran its robot: those apart (every episode pooled)
+        if feasible:
+            out["feasible"] = summarise(feasible, bootstrap)
+        out["infeasible"] = summarise([e for e in eps if not e.feasible], bootstrap)
     for row in ("overall", "overall_trackable") if len(scs) > 1 else ():
         if row in out:  # reacquire times: quantiles of every loss, not a mean of quantiles (0 s where none)
             pool = out["pooled"] if row == "overall" else summarise([e for e in eps if e.scenario in trackable],
@@ -478,7 +496,9 @@ def _head(first: str) -> list[str]:
 
 
 ROW_NAMES = {"overall": "**overall** (mean over scenarios)", "overall_trackable": "**overall, trackable only**",
-             "pooled": "pooled (every episode)"}
+             "pooled": "pooled (every episode)",
+             "feasible": "pooled, robot could follow (leader's peak ≤ its top speed)",
+             "infeasible": "pooled, leader outran the robot"}
 
 
 def markdown_table(by_scenario: dict[str, dict[str, float]]) -> str:

@@ -48,7 +48,11 @@ sonar:                              # two HC-SR04 modules on the front bumper (S
     - [0.45, 9.5]                   #   ±9–10° from 45 to 145 cm,
     - [1.45, 9.5]
     - [2.60, 2.6]                   #   narrowing by 0.06°/cm beyond; [estimate] held at 2.6° to 4 m
-  corner_echo_range_m: 1.0          # [estimate] box corners (the leader's wheels, edges) echo like small targets out to 1 m
+  small_target_half_width_deg:      # [published] small targets aimed back at the sensor (a 3.3 × 3.8 cm plate) are seen
+    - [0.15, 22.0]                  #   at ±20–25° out to ~1.5 m (SPEC §2: public bench tests of the HC-SR04); box corners,
+    - [0.50, 22.0]                  #   the leader's wheels and edges scatter back like them, whatever their orientation
+    - [1.50, 20.0]
+  corner_echo_range_m: 1.5          # [published] small targets are seen out to ~1.5 m (SPEC §2)
   min_range_m: 0.02                 # [published]
   max_range_m: 4.0                  # [published]
   noise_std_m: 0.003                # [published] ~3 mm resolution, taken as 1σ noise of a square on-axis echo

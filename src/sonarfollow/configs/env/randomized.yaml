@@ -21,7 +21,7 @@ randomization:
     actuation_delay_s: [0.0, 0.015] # [estimate] latency jitter: the command reaches the motors 0–1 physics steps late
     beam_width_frac: 0.2            # [published] module-to-module and target spread of the beam (±9–10° → ±8–12°)
     max_incidence_deg: [12.0, 25.0] # [published] acoustic-mirror limit: ~10–25° in the literature
-    corner_echo_range_m: [0.5, 1.5] # [estimate] small targets are seen out to ~1.5 m (SPEC §2)
+    corner_echo_range_m: [1.0, 1.8] # [published] small targets are seen out to ~1.5 m (SPEC §2): ±0.5 m around it
     sonar_noise_std_m: [0.002, 0.01]  # [estimate]
     mount_yaw_deg: 3.0              # [estimate] ±3° mounting error, per module
     mount_offset_m: 0.01            # [estimate] ±1 cm

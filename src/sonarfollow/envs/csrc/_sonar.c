@@ -25,10 +25,11 @@ typedef struct { double rho, px, py; } Seen;
 
 typedef struct {
     PyObject_HEAD
-    double max_r, corner_r, tan_m, beam_max, tol_m;
+    double max_r, corner_r, tan_m, beam_max, tol_m; /* beam_max: the widest of both beams (the cull) */
     int iterations;
-    int nb;
+    int nb, ns;
     double br[MAX_BEAM_POINTS], bth[MAX_BEAM_POINTS], bslope[MAX_BEAM_POINTS];
+    double sr[MAX_BEAM_POINTS], sth[MAX_BEAM_POINTS], sslope[MAX_BEAM_POINTS]; /* the small-target beam */
     /* scratch, grown as needed */
     SfFace *faces;
     Py_ssize_t cap_f;
@@ -104,12 +105,10 @@ static inline int py_hypot(Sonar *S, double x, double y, double *out) {
     return 0;
 }
 
-/* Beam.__call__ */
-static double beam(const Sonar *S, double rho) {
-    const double *r = S->br;
-    int n = S->nb;
-    if (rho <= r[0]) return S->bth[0];
-    if (rho >= r[n - 1]) return S->bth[n - 1];
+/* Beam.__call__ on a table (ranges r, half-widths th, slopes sl of n points) */
+static double beam_table(const double *r, const double *th, const double *sl, int n, double rho) {
+    if (rho <= r[0]) return th[0];
+    if (rho >= r[n - 1]) return th[n - 1];
     int lo = 0, hi = n; /* bisect_right(r, rho) */
     while (lo < hi) {
         int mid = (lo + hi) / 2;
@@ -117,8 +116,11 @@ static double beam(const Sonar *S, double rho) {
         else lo = mid + 1;
     }
     int k = lo - 1;
-    return S->bth[k] + S->bslope[k] * (rho - r[k]);
+    return th[k] + sl[k] * (rho - r[k]);
 }
+
+static double beam(const Sonar *S, double rho) { return beam_table(S->br, S->bth, S->bslope, S->nb, rho); }
+static double small_beam(const Sonar *S, double rho) { return beam_table(S->sr, S->sth, S->sslope, S->ns, rho); }
 
 static inline double py_min(double a, double b) { return (b < a) ? b : a; } /* min(a, b) */
 static inline double py_max(double a, double b) { return (b > a) ? b : a; } /* max(a, b) */
@@ -196,7 +198,7 @@ static int corner_return(Sonar *S, double sx, double sy, double ux, double uy, d
     if (py_hypot(S, dx, dy, &rho)) return -1;
     if (rho > S->corner_r || rho <= 0.0) return 0;
     double off = fabs(py_atan2(ux * dy - uy * dx, ux * dx + uy * dy));
-    double th = beam(S, rho);
+    double th = small_beam(S, rho);
     if (off > th) return 0;
     *o_rho = rho;
     *o_weak = (th > 0) ? off / th : 1.0;
@@ -501,19 +503,14 @@ static PyObject *Sonar_cast(Sonar *S, PyObject *const *args, Py_ssize_t nargs) {
                          e.from_leader ? Py_True : Py_False, e.weak);
 }
 
-static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
-    static char *kwlist[] = {"max_range_m", "corner_range_m", "tan_mirror", "beam_r", "beam_th", "beam_slope",
-                             "beam_max_rad", "iterations", "tol_m", NULL};
-    PyObject *br, *bth, *bsl;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdid", kwlist, &S->max_r, &S->corner_r, &S->tan_m, &br, &bth,
-                                     &bsl, &S->beam_max, &S->iterations, &S->tol_m))
-        return -1;
-    PyObject *seqs[3] = {br, bth, bsl};
-    double *dst[3] = {S->br, S->bth, S->bslope};
-    Py_ssize_t n = PySequence_Length(br);
+/* a beam table's three sequences into r, th, sl; its point count, or -1 with an exception */
+static int read_beam(PyObject *pr, PyObject *pth, PyObject *psl, double *r, double *th, double *sl, const char *what) {
+    PyObject *seqs[3] = {pr, pth, psl};
+    double *dst[3] = {r, th, sl};
+    Py_ssize_t n = PySequence_Length(pr);
     if (n < 1 || n > MAX_BEAM_POINTS) {
         if (!PyErr_Occurred())
-            PyErr_Format(PyExc_ValueError, "Sonar: the beam table needs 1 to %d points, got %zd", MAX_BEAM_POINTS, n);
+            PyErr_Format(PyExc_ValueError, "Sonar: the %s table needs 1 to %d points, got %zd", what, MAX_BEAM_POINTS, n);
         return -1;
     }
     for (int k = 0; k < 3; k++) {
@@ -521,7 +518,7 @@ static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
         PyObject *seq = PySequence_Fast(seqs[k], "Sonar: beam tables must be sequences of floats");
         if (seq == NULL) return -1;
         if (PySequence_Fast_GET_SIZE(seq) != want) {
-            PyErr_Format(PyExc_ValueError, "Sonar: beam table %d has %zd values, expected %zd", k,
+            PyErr_Format(PyExc_ValueError, "Sonar: %s table %d has %zd values, expected %zd", what, k,
                          PySequence_Fast_GET_SIZE(seq), want);
             Py_DECREF(seq);
             return -1;
@@ -535,11 +532,26 @@ static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
         }
         Py_DECREF(seq);
     }
+    return (int)n;
+}
+
+static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
+    static char *kwlist[] = {"max_range_m", "corner_range_m", "tan_mirror", "beam_r", "beam_th", "beam_slope",
+                             "beam_max_rad", "iterations", "tol_m", "small_r", "small_th", "small_slope", NULL};
+    PyObject *br, *bth, *bsl, *sr, *sth, *ssl;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdidOOO", kwlist, &S->max_r, &S->corner_r, &S->tan_m, &br,
+                                     &bth, &bsl, &S->beam_max, &S->iterations, &S->tol_m, &sr, &sth, &ssl))
+        return -1;
+    int nb = read_beam(br, bth, bsl, S->br, S->bth, S->bslope, "beam");
+    if (nb < 0) return -1;
+    int ns = read_beam(sr, sth, ssl, S->sr, S->sth, S->sslope, "small-target beam");
+    if (ns < 0) return -1;
+    S->nb = nb;
+    S->ns = ns;
     if (S->iterations < 1) {
         PyErr_Format(PyExc_ValueError, "Sonar: iterations must be >= 1, got %d", S->iterations);
         return -1;
     }
-    S->nb = (int)n;
     return 0;
 }
 
