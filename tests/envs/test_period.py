@@ -14,6 +14,7 @@ from sonarfollow.contract import InputState, ObservationSpec
 from sonarfollow.envs import core
 from sonarfollow.envs.config import SCENARIOS, load_env_config
 from sonarfollow.envs.sonar_follow import SonarFollowEnv
+from sonarfollow.envs.sonar import SonarSignal
 from sonarfollow.envs.world import World
 from tests.envs.test_core import _bits, needs_core
 
@@ -197,11 +198,15 @@ def test_compiled_period_errors_name_what_is_wrong(monkeypatch):
         w._loop.run(object(), 0, 2, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, 0.0, 0.0)
     with pytest.raises(TypeError, match="takes 14 arguments"):
         w._loop.period(w.robot.core)
+    signal = SonarSignal(*(0.0,) * 7)
     with pytest.raises(ValueError, match="substeps must be even"):
-        w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [], 1, (0, 1, 1), (0.0,) * 7, 100, False, 3)
+        w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [], 1, (0, 1, 1), signal, 100, False, 3)
     with pytest.raises(TypeError, match="a face must be a tuple"):
-        w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [(1.0, 2.0)], 1, (0, 1, 1), (0.0,) * 7, 100,
+        w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [(1.0, 2.0)], 1, (0, 1, 1), signal, 100,
                           False, 4)
+    # the signal crosses by name: a positional tuple is refused, naming the first field it lacks
+    with pytest.raises(TypeError, match="signal has no field dropout_prob"):
+        w._loop.set_sonar(w.sonar._compiled, 1, (0.0,) * 6, (0.1, 0.1), [], 1, (0, 1, 1), (0.0,) * 7, 100, False, 4)
 
 
 @needs_core

@@ -119,6 +119,19 @@ class Beam:
         return self.th[k] + self.slope[k] * (rho - r[k])
 
 
+class SonarSignal(NamedTuple):
+    """The signal model of a reading (noise, dropouts, the speed of sound), as the compiled
+    period reads it: by these names (``_period.c``: ``Leader.set_sonar``)."""
+
+    dropout_prob: float
+    dropout_edge_gain: float
+    noise_edge_gain: float
+    min_range_m: float
+    echo_tick_us: float
+    temperature_c: float
+    noise_std_m: float
+
+
 class SonarPair:
     """Geometry and signal model of the two modules. Index 0 is left (+y), 1 is right."""
 

@@ -19,8 +19,8 @@ from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
 from sonarfollow.envs.robot import PyCore, SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
-from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, faces_of_box,
-                                    faces_of_polygon)
+from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, SonarSignal,
+                                    faces_of_box, faces_of_polygon)
 
 # pymunk's Body setters through their properties: the same call without the per-instance
 # __setattr__ hook pymunk's bodies add for type checkers (a Python frame per write)
@@ -320,8 +320,10 @@ class World:
         self._loop.set_sonar(
             sonar._compiled, int(ffi.cast("uintptr_t", self.body._body)), mounts, self._leader_half,
             self.static_faces, _LOOP_FUNCTIONS[-1], (f.group, f.categories, f.mask),
-            (sc.dropout_prob, sc.dropout_edge_gain, sc.noise_edge_gain, sc.min_range_m, sc.echo_tick_us,
-             p.temperature_c, p.sonar_noise_std_m), sonar.max_ticks, sc.fire_together, self.substeps)
+            SonarSignal(dropout_prob=sc.dropout_prob, dropout_edge_gain=sc.dropout_edge_gain,
+                        noise_edge_gain=sc.noise_edge_gain, min_range_m=sc.min_range_m, echo_tick_us=sc.echo_tick_us,
+                        temperature_c=p.temperature_c, noise_std_m=p.sonar_noise_std_m),
+            sonar.max_ticks, sc.fire_together, self.substeps)
         get_velocity, get_angle, get_angular_velocity = _ACCESSORS[:3]
         self._loop.set_truth(self.nose_m, get_velocity, get_angular_velocity)
 

@@ -621,34 +621,72 @@ def _stopped(run_dir: Path, meta: dict, status: str, **fields) -> None:
         print(f"warning: could not record status {status} in {run_dir / 'meta.json'}: {exc}", file=sys.stderr)
 
 
-def _train_run(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, meta: dict, resuming: bool,
-               on_eval=None):
-    """Build (or load) the model and its envs and run PPO to ``total_timesteps``; the final and,
-    when no evaluation kept one, the best model saved. Returns the model."""
-    import torch
-    from stable_baselines3 import PPO
+def _make_training_envs(cfg: TrainConfig, env_cfg: EnvConfig):
+    """The vectorised envs PPO trains on: the batched env, or SB3's (subprocesses that die with us)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from sonarfollow.envs.sonar_follow import SonarFollowEnv
 
-    torch.manual_seed(cfg.seed)
-    torch.set_num_threads(1)
+    if cfg.vec_env == "batched":
+        from sonarfollow.training.vec_env import make_batched
+
+        return make_batched(cfg.n_envs, config=env_cfg, privileged=cfg.policy.asymmetric)
     vec_cls = SubprocVecEnv if cfg.n_envs > 1 else DummyVecEnv
     vec_kw = {"start_method": "fork"} if vec_cls is SubprocVecEnv else {}
     wrapper = None
     if cfg.policy.asymmetric:
-        from sonarfollow.agents.asymmetric import AsymmetricActorCriticPolicy, PrivilegedObservation
+        from sonarfollow.agents.asymmetric import PrivilegedObservation
 
         wrapper = PrivilegedObservation
-    env_fn = EnvInChild(SonarFollowEnv) if vec_cls is SubprocVecEnv else SonarFollowEnv  # workers die with us
-    if cfg.vec_env == "batched":
-        from sonarfollow.training.vec_env import make_batched
+    env_fn = EnvInChild(SonarFollowEnv) if vec_cls is SubprocVecEnv else SonarFollowEnv
+    return make_vec_env(env_fn, n_envs=cfg.n_envs, env_kwargs={"config": env_cfg}, vec_env_cls=vec_cls,
+                        vec_env_kwargs=vec_kw, wrapper_class=wrapper)
 
-        venv = make_batched(cfg.n_envs, config=env_cfg, privileged=cfg.policy.asymmetric)
-    else:
-        venv = make_vec_env(env_fn, n_envs=cfg.n_envs, env_kwargs={"config": env_cfg},
-                            vec_env_cls=vec_cls, vec_env_kwargs=vec_kw, wrapper_class=wrapper)
+
+def _new_model(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, venv, meta: dict):
+    """A fresh PPO model on ``venv``, behaviour-cloned from the S-path controller (with DAgger
+    rounds) when the config asks."""
+    import torch
+    from stable_baselines3 import PPO
+
+    from sonarfollow.envs.sonar_follow import SonarFollowEnv
+
+    policy_kwargs = {"net_arch": {"pi": list(cfg.policy.actor), "vf": list(cfg.policy.critic)},
+                     "activation_fn": torch.nn.ReLU, "log_std_init": cfg.policy.log_std_init}
+    policy = "MlpPolicy"
+    if cfg.policy.asymmetric:
+        from sonarfollow.agents.asymmetric import AsymmetricActorCriticPolicy
+
+        policy = AsymmetricActorCriticPolicy
+        policy_kwargs["n_actor_inputs"] = SonarFollowEnv(env_cfg).observation_space.shape[0]
+    model = PPO(policy, venv, seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=str(run_dir / "tb"),
+                policy_kwargs=policy_kwargs, **ppo_kwargs(cfg.ppo))
+    if cfg.behaviour_cloning.enabled:
+        bc = cfg.behaviour_cloning
+        obs, act = collect_labelled(env_cfg, bc.episodes, cfg.seed)
+        loss = behaviour_clone(model, obs, act, bc, cfg.seed)
+        for r in range(1, bc.dagger_iterations + 1):
+            student = actor_from_sb3_policy(model.policy)
+            o2, a2 = collect_labelled(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
+            obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
+            loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
+        meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None,
+                      "dagger_iterations": bc.dagger_iterations}
+        print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
+              f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
+    return model
+
+
+def _train_run(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict, meta: dict, resuming: bool,
+               on_eval=None):
+    """Build (or load) the model and its envs and run PPO to ``total_timesteps``; the final and,
+    when no evaluation kept one, the best model saved. Returns the model."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    venv = _make_training_envs(cfg, env_cfg)
     cb = None
     try:
         if resuming:
@@ -656,28 +694,7 @@ def _train_run(run_dir: Path, cfg: TrainConfig, env_cfg: EnvConfig, state: dict,
                                tensorboard_log=str(run_dir / "tb"))
             state["resumes"] = state.get("resumes", 0) + 1
         else:
-            p = cfg.ppo
-            policy_kwargs = {"net_arch": {"pi": list(cfg.policy.actor), "vf": list(cfg.policy.critic)},
-                             "activation_fn": torch.nn.ReLU, "log_std_init": cfg.policy.log_std_init}
-            policy = "MlpPolicy"
-            if cfg.policy.asymmetric:
-                policy = AsymmetricActorCriticPolicy
-                policy_kwargs["n_actor_inputs"] = SonarFollowEnv(env_cfg).observation_space.shape[0]
-            model = PPO(policy, venv, seed=cfg.seed, device="cpu", verbose=0, tensorboard_log=str(run_dir / "tb"),
-                        policy_kwargs=policy_kwargs, **ppo_kwargs(p))
-            if cfg.behaviour_cloning.enabled:
-                bc = cfg.behaviour_cloning
-                obs, act = collect_labelled(env_cfg, bc.episodes, cfg.seed)
-                loss = behaviour_clone(model, obs, act, bc, cfg.seed)
-                for r in range(1, bc.dagger_iterations + 1):
-                    student = actor_from_sb3_policy(model.policy)
-                    o2, a2 = collect_labelled(env_cfg, bc.episodes, cfg.seed, student=student, round_=r)
-                    obs, act = np.concatenate([obs, o2]), np.concatenate([act, a2])
-                    loss = behaviour_clone(model, obs, act, bc, cfg.seed + r)
-                meta["bc"] = {"samples": len(obs), "final_mse": loss if math.isfinite(loss) else None,
-                              "dagger_iterations": bc.dagger_iterations}
-                print(f"behaviour cloning: {len(obs)} S-path-labelled samples "
-                      f"({bc.dagger_iterations} DAgger rounds), final MSE {loss:.4f}")
+            model = _new_model(run_dir, cfg, env_cfg, venv, meta)
         # The envs' episode seeds: the run's own block, another one per resume (a resumed run does
         # not replay its opening episodes). After the model is built or loaded, since SB3 then
         # seeds the envs with the algorithm's seed (BaseAlgorithm.set_random_seed).

@@ -19,7 +19,6 @@
 #include "_core.h"
 
 #include <math.h>
-#include <stddef.h>
 #include <stdint.h>
 
 typedef struct { double x, y; } Vect; /* Chipmunk's cpVect (cpFloat is double in pymunk) */
@@ -278,27 +277,25 @@ static int check_positive(const char *name, double v) {
     return 0;
 }
 
-/* A field of robot.Params or motor.Drive, read by its Python name into the Params field of the
- * same name: 'd' a float, '2' a pair of floats (left, right), 'l' an int, 'p' a bool. */
-typedef struct { const char *name; char kind; size_t offset; } Field;
-#define FIELD(kind, name) {#name, kind, offsetof(Params, name)}
-static const Field PARAMS_FIELDS[] = {
+/* robot.Params, its motor.Drive and robot.Solver, read by their Python names (_core.h: SfField) */
+#define FIELD(kind, name) SF_FIELD(Params, kind, name)
+static const SfField PARAMS_FIELDS[] = {
     FIELD('d', mass_kg), FIELD('d', inertia), FIELD('d', r), FIELD('d', c), FIELD('d', a), FIELD('d', b),
     FIELD('d', j_side), FIELD('d', traction_n), FIELD('d', lateral_rear_n), FIELD('d', lateral_front_n),
     FIELD('d', axle_nm), FIELD('d', slip_angle_rad), FIELD('l', iterations)};
-static const Field DRIVE_FIELDS[] = {
+static const SfField DRIVE_FIELDS[] = {
     FIELD('d', battery_v), FIELD('d', battery_r_ohm), FIELD('2', torque_per_amp), FIELD('2', torque_per_amp_back),
     FIELD('2', emf), FIELD('2', resistance_ohm), FIELD('d', current_limit_a), FIELD('d', deadband_duty),
     FIELD('p', coast)};
-static const Field SOLVER_FIELDS[] = {FIELD('d', sor), FIELD('d', tol2), FIELD('d', back_drive_min_rad_s)};
+static const SfField SOLVER_FIELDS[] = {FIELD('d', sor), FIELD('d', tol2), FIELD('d', back_drive_min_rad_s)};
 
-static int read_fields(PyObject *o, const Field *fields, size_t n, Params *p, const char *what) {
+int sf_read_fields(PyObject *o, const SfField *fields, size_t n, void *base, const char *what) {
     for (size_t i = 0; i < n; i++) {
-        const Field *f = &fields[i];
-        char *dst = (char *)p + f->offset;
+        const SfField *f = &fields[i];
+        char *dst = (char *)base + f->offset;
         PyObject *v = PyObject_GetAttrString(o, f->name);
         if (v == NULL) {
-            PyErr_Format(PyExc_TypeError, "Core: %s has no field %s", what, f->name);
+            PyErr_Format(PyExc_TypeError, "%s has no field %s", what, f->name);
             return -1;
         }
         int bad = 0;
@@ -319,7 +316,7 @@ static int read_fields(PyObject *o, const Field *fields, size_t n, Params *p, co
         if (bad) {
             PyObject *type, *value, *tb;
             PyErr_Fetch(&type, &value, &tb);
-            PyErr_Format(PyExc_TypeError, "Core: %s.%s: %S", what, f->name, value ? value : Py_None);
+            PyErr_Format(PyExc_TypeError, "%s.%s: %S", what, f->name, value ? value : Py_None);
             Py_XDECREF(type); Py_XDECREF(value); Py_XDECREF(tb);
             return -1;
         }
@@ -332,12 +329,12 @@ static int Core_init(Core *self, PyObject *args, PyObject *kwds) {
     Params *p = &self->p;
     PyObject *params, *drive, *solver;
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO", kwlist, &params, &solver)) return -1;
-    if (read_fields(params, PARAMS_FIELDS, sizeof PARAMS_FIELDS / sizeof *PARAMS_FIELDS, p, "params") ||
-        read_fields(solver, SOLVER_FIELDS, sizeof SOLVER_FIELDS / sizeof *SOLVER_FIELDS, p, "solver"))
+    if (sf_read_fields(params, PARAMS_FIELDS, sizeof PARAMS_FIELDS / sizeof *PARAMS_FIELDS, p, "Core: params") ||
+        sf_read_fields(solver, SOLVER_FIELDS, sizeof SOLVER_FIELDS / sizeof *SOLVER_FIELDS, p, "Core: solver"))
         return -1;
     drive = PyObject_GetAttrString(params, "drive");
     if (drive == NULL) return -1;
-    int bad = read_fields(drive, DRIVE_FIELDS, sizeof DRIVE_FIELDS / sizeof *DRIVE_FIELDS, p, "params.drive");
+    int bad = sf_read_fields(drive, DRIVE_FIELDS, sizeof DRIVE_FIELDS / sizeof *DRIVE_FIELDS, p, "Core: params.drive");
     Py_DECREF(drive);
     if (bad) return -1;
     if (check_positive("mass_kg", p->mass_kg) || check_positive("inertia", p->inertia) ||

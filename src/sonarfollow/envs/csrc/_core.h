@@ -47,6 +47,14 @@ int sf_leader_check(PyObject *o);
 int sf_leader_period(PyObject *leader, PyObject *core, PyObject *capsule, double lo, double hi, int jitter,
                      long delay, double new_l, double new_r, double state[6], SfPeriod *out);
 int sf_leader_truth(PyObject *leader, double out[14]);
+/* Parameters cross from Python by name: a field of a Python object (a NamedTuple, a dataclass)
+ * read into the C struct field of the same name. kind: 'd' a float, '2' a pair of floats, 'l'
+ * an int, 'p' a bool. sf_read_fields: 0, or -1 with a TypeError naming what.field. */
+#include <stddef.h>
+typedef struct { const char *name; char kind; size_t offset; } SfField;
+#define SF_FIELD(type, kind, name) {#name, kind, offsetof(type, name)}
+int sf_read_fields(PyObject *o, const SfField *fields, size_t n, void *base, const char *what);
+
 /* _batch.c: adds step_envs (the batched env's step) */
 int sf_batch_add(PyObject *module);
 

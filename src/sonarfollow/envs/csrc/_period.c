@@ -65,7 +65,9 @@ typedef struct {
     SfFace *stat;
     Py_ssize_t n_stat;
     SfShadow shadow;
-    double dropout_prob, dropout_gain, noise_gain, min_range, tick_us, temperature, noise_std, max_width;
+    /* sonar.SonarSignal, by its field names */
+    double dropout_prob, dropout_edge_gain, noise_edge_gain, min_range_m, echo_tick_us, temperature_c, noise_std_m;
+    double max_width;
     long max_ticks;
     int together, substeps;
     /* the ground truth (set_truth): the bumper's offset and the velocity accessors */
@@ -73,6 +75,12 @@ typedef struct {
     lget_vect_fn get_velocity;
     lget_double_fn get_angular_velocity;
 } Leader;
+
+/* sonar.SonarSignal, read by its field names into the Leader fields of the same names */
+static const SfField SIGNAL_FIELDS[] = {
+    SF_FIELD(Leader, 'd', dropout_prob), SF_FIELD(Leader, 'd', dropout_edge_gain),
+    SF_FIELD(Leader, 'd', noise_edge_gain), SF_FIELD(Leader, 'd', min_range_m), SF_FIELD(Leader, 'd', echo_tick_us),
+    SF_FIELD(Leader, 'd', temperature_c), SF_FIELD(Leader, 'd', noise_std_m)};
 
 static PyTypeObject LeaderType;
 
@@ -360,11 +368,11 @@ static double echo_width(const Leader *L, const SfEcho *e, double noise, double 
         if (cross < path) { path = cross; lead = other->from_leader; weak = other->weak; }
     }
     double q2 = weak * weak;
-    if (dropout_u < L->dropout_prob * (1.0 + L->dropout_gain * q2)) return Py_HUGE_VAL;
+    if (dropout_u < L->dropout_prob * (1.0 + L->dropout_edge_gain * q2)) return Py_HUGE_VAL;
     if (isinf(path)) return Py_HUGE_VAL;
-    double lo = 2.0 * L->min_range, p2 = path + 2.0 * noise * L->noise_std * (1.0 + L->noise_gain * q2);
+    double lo = 2.0 * L->min_range_m, p2 = path + 2.0 * noise * L->noise_std_m * (1.0 + L->noise_edge_gain * q2);
     path = lo > p2 ? lo : p2; /* max(p2, lo) */
-    double width = path / (331.3 + 0.606 * L->temperature) * 1e6; /* speed_of_sound_m_s */
+    double width = path / (331.3 + 0.606 * L->temperature_c) * 1e6; /* speed_of_sound_m_s */
     if (width <= L->max_width) {
         *leader = lead;
         return width;
@@ -375,7 +383,7 @@ static double echo_width(const Leader *L, const SfEcho *e, double noise, double 
 /* SonarPair.width_to_ticks */
 static long width_to_ticks(const Leader *L, double width) {
     if (!isfinite(width)) return 0; /* NO_ECHO */
-    double q = width / L->tick_us;
+    double q = width / L->echo_tick_us;
     if (!(q < 9.2e18)) return 0; /* beyond any tick count (and beyond max_ticks) */
     long ticks = (long)q; /* int(): toward zero */
     if (ticks > L->max_ticks || ticks <= 0) return 0;
@@ -614,12 +622,13 @@ static PyObject *Leader_set_sonar(Leader *L, PyObject *args) {
         PyErr_Format(PyExc_ValueError, "set_sonar: substeps must be even and >= 2, got %d", n_sub);
         return NULL;
     }
-    double m[6], hh[2], fl[3], sig[7];
+    double m[6], hh[2], fl[3];
     if (read_doubles(mounts, m, 6, "set_sonar: mounts (x0, y0, yaw0, x1, y1, yaw1)") ||
         read_doubles(half, hh, 2, "set_sonar: leader_half (half length, half width)") ||
-        read_doubles(filter, fl, 3, "set_sonar: filter (group, categories, mask)") ||
-        read_doubles(signal, sig, 7, "set_sonar: signal (dropout_prob, dropout_edge_gain, noise_edge_gain, "
-                                     "min_range_m, echo_tick_us, temperature_c, noise_std_m)"))
+        read_doubles(filter, fl, 3, "set_sonar: filter (group, categories, mask)"))
+        return NULL;
+    Leader sig; /* read whole before anything of L changes */
+    if (sf_read_fields(signal, SIGNAL_FIELDS, sizeof SIGNAL_FIELDS / sizeof *SIGNAL_FIELDS, &sig, "set_sonar: signal"))
         return NULL;
     PyObject *seq = PySequence_Fast(faces, "set_sonar: static_faces must be a sequence of face tuples");
     if (seq == NULL) return NULL;
@@ -656,15 +665,15 @@ static PyObject *Leader_set_sonar(Leader *L, PyObject *args) {
     L->shadow.group = (uintptr_t)fl[0];
     L->shadow.categories = (unsigned int)fl[1];
     L->shadow.mask = (unsigned int)fl[2];
-    L->dropout_prob = sig[0];
-    L->dropout_gain = sig[1];
-    L->noise_gain = sig[2];
-    L->min_range = sig[3];
-    L->tick_us = sig[4];
-    L->temperature = sig[5];
-    L->noise_std = sig[6];
+    L->dropout_prob = sig.dropout_prob;
+    L->dropout_edge_gain = sig.dropout_edge_gain;
+    L->noise_edge_gain = sig.noise_edge_gain;
+    L->min_range_m = sig.min_range_m;
+    L->echo_tick_us = sig.echo_tick_us;
+    L->temperature_c = sig.temperature_c;
+    L->noise_std_m = sig.noise_std_m;
     L->max_ticks = max_ticks;
-    L->max_width = (double)(max_ticks + 1) * sig[4]; /* (max_ticks + 1) * echo_tick_us */
+    L->max_width = (double)(max_ticks + 1) * sig.echo_tick_us; /* (max_ticks + 1) * echo_tick_us */
     L->together = together;
     L->substeps = n_sub;
     Py_RETURN_NONE;
