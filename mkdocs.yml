@@ -60,6 +60,7 @@ nav:
   - Benchmarks: performance.md
   - Experiments:
       - History: experiments/index.md
+      - Physics fixes (generated): experiments/physics-fixes.md
       - Shipped policy report: experiments/shipped-policy/report.md
   - API reference:
       - api/index.md

@@ -81,18 +81,7 @@ def test_env_observation_is_the_contract_layout():
     np.testing.assert_array_equal(spec.ints_from_obs(ints * spec.int_scales()), ints)
 
 
-@pytest.fixture(scope="module")
-def c_inputs(tmp_path_factory):
-    """sf_inputs.c for the host under ASan/UBSan, driven by a tiny stdin/stdout program."""
-    import ctypes
-
-    d = tmp_path_factory.mktemp("inputs")
-    spec = ObservationSpec.from_env(load_env_config(overrides={
-        "observation": {"features": ["ranges", "prev_duty", "since_echo", "last_range"], "history": 4,
-                        "echo_memory_periods": 20}}))
-    (d / "sf_policy_data.h").write_text("\n".join(["#define SF_POLICY_N_IN %d" % spec.n, *render_features(spec), ""]))
-    main = d / "main.c"
-    main.write_text(r'''
+INPUTS_DRIVER_C = r'''
 #include <stdio.h>
 #include "sf_inputs.h"
 int main(void) {
@@ -108,7 +97,27 @@ int main(void) {
     }
     return 0;
 }
-''' % (spec.max_ticks, spec.max_ticks))
+'''
+
+
+def inputs_driver_c(max_ticks: int) -> str:
+    """A tiny stdin/stdout program around sf_inputs.c: per line "ticks_l ticks_r prev_l prev_r" in,
+    the policy header's inputs (its SF_OBS_FEATURES X-macro) out."""
+    return INPUTS_DRIVER_C % (max_ticks, max_ticks)
+
+
+@pytest.fixture(scope="module")
+def c_inputs(tmp_path_factory):
+    """sf_inputs.c for the host under ASan/UBSan, driven by a tiny stdin/stdout program."""
+    import ctypes
+
+    d = tmp_path_factory.mktemp("inputs")
+    spec = ObservationSpec.from_env(load_env_config(overrides={
+        "observation": {"features": ["ranges", "prev_duty", "since_echo", "last_range"], "history": 4,
+                        "echo_memory_periods": 20}}))
+    (d / "sf_policy_data.h").write_text("\n".join(["#define SF_POLICY_N_IN %d" % spec.n, *render_features(spec), ""]))
+    main = d / "main.c"
+    main.write_text(inputs_driver_c(spec.max_ticks))
     exe = _compile([*WARN, "-Wno-sign-conversion", "-Wno-conversion", *ASAN, f"-I{d}", f"-I{SRC}",
                     str(SRC / "sf_inputs.c"), str(main)], d / "inputs")
     del ctypes

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from sonarfollow.common.paths import FIRMWARE_DIR, PACKAGE_DIR
+from tests.test_contract import INPUTS_DRIVER_C
 
 pytestmark = pytest.mark.slow
 
@@ -56,22 +57,7 @@ d = sys.argv[1]
 with open(f"{d}/sf_policy_data.h", "w") as f:
     f.write("\n".join(["#define SF_POLICY_N_IN %d" % spec.n, *render_features(spec), ""]))
 with open(f"{d}/main.c", "w") as f:
-    f.write("""#include <stdio.h>
-#include "sf_inputs.h"
-int main(void) {
-    sf_inputs_t st; unsigned tl, tr; int pl, pr;
-    sf_inputs_reset(&st, %d);
-    while (scanf("%%u %%u %%d %%d", &tl, &tr, &pl, &pr) == 4) {
-        int16_t prev[2] = {(int16_t)pl, (int16_t)pr}, in[SF_OBS_N]; uint8_t n = 0;
-        sf_inputs_push(&st, (uint16_t)tl, (uint16_t)tr, %d);
-#define X(kind, side, lag, raw_max, gain) in[n++] = kind(&st, prev, side, lag, raw_max, gain);
-        SF_OBS_FEATURES(X)
-        for (uint8_t i = 0; i < n; i++) printf("%%d ", in[i]);
-        printf("\\n");
-    }
-    return 0;
-}
-""" % (spec.max_ticks, spec.max_ticks))
+    f.write(open(f"{d}/driver.c").read() % (spec.max_ticks, spec.max_ticks))
 exe = _compile([*WARN, "-Wno-sign-conversion", "-Wno-conversion", f"-I{d}", f"-I{SRC}", str(SRC / "sf_inputs.c"),
                 f"{d}/main.c"], __import__("pathlib").Path(d) / "inputs")
 steps = []
@@ -110,6 +96,7 @@ def test_a_new_stateless_input_is_one_edit_of_the_contract(tmp_path):
     assert "#define SF_FEAT_RANGE_DIFF(" in generated
     assert "`range_diff`" in (root / "docs" / "reference" / "inputs.md").read_text()
     (tmp_path / "build").mkdir()
+    (tmp_path / "build" / "driver.c").write_text(INPUTS_DRIVER_C)  # test_contract's driver of sf_inputs.c
     res = subprocess.run([sys.executable, "-c", CHECK, str(tmp_path / "build")], cwd=tmp_path, env=env,
                          capture_output=True, text=True)
     assert res.returncode == 0 and res.stdout.strip().endswith("ok"), res.stdout[-2000:] + res.stderr[-3000:]

@@ -101,3 +101,14 @@ def audit(p: robot.Params, plan, h: float, q0=(0.0, 0.0, 0.0, 0.0, 0.0), eta: fl
             a.kinetic_max_j = max(a.kinetic_max_j, _kinetic(p, (vx, vy, w, wl, wr)))
     a.kinetic_end_j = _kinetic(p, (vx, vy, w, wl, wr))
     return a
+
+
+def top_speed_state(p: robot.Params, h: float, seconds: float = 3.0) -> tuple:
+    """The generalised velocities (v_x, v_y, ω, Ω_L, Ω_R) after ``seconds`` at full duty from rest."""
+    core = robot.PyCore(p)
+    core.hold(1.0, 1.0, h)
+    v = (0.0, 0.0, 0.0)
+    for _ in range(int(seconds / h)):
+        v = core.step(*v)[:3]
+    wl, wr, _ = core.get_state()
+    return (*v, wl, wr)

@@ -10,7 +10,7 @@ import pytest
 from sonarfollow.envs import robot
 from sonarfollow.envs.config import load_env_config
 from sonarfollow.envs.motor import Drive
-from tests.envs.energy import audit
+from tests.envs.energy import audit, top_speed_state
 
 H = 0.00025
 
@@ -21,13 +21,7 @@ def _params(overrides=None):
 
 
 def _top_speed_state(p, h=H):
-    core = robot.PyCore(p)
-    core.hold(1.0, 1.0, h)
-    v = (0.0, 0.0, 0.0)
-    for _ in range(int(3.0 / h)):
-        v = core.step(*v)[:3]
-    wl, wr, _ = core.get_state()
-    return (*v, wl, wr)
+    return top_speed_state(p, h)
 
 
 def _n(s, h=H):
