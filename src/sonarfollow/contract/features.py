@@ -159,7 +159,10 @@ class Feature:
     @property
     def terms(self) -> tuple[tuple[int, int, int], ...]:
         """(source number, index, coefficient) of each state entry this input sums."""
-        return tuple((SOURCES.index(t.source), t.index(self.side, self.lag), t.coef) for t in KINDS[self.kind].terms)
+        # the coefficient as a float: the sum is then the compiled core's doubles, signed zeros too
+        # (−1 · 0 is −0.0 there, and 0 as Python ints)
+        return tuple((SOURCES.index(t.source), t.index(self.side, self.lag), float(t.coef))
+                     for t in KINDS[self.kind].terms)
 
 
 def _group(name: str, history: int, max_ticks: int, memory_periods: int) -> list[Feature]:
@@ -340,6 +343,9 @@ class InputState:
     def firmware_inputs(self, prev_pwm: tuple[int, int]) -> np.ndarray:
         """The int16 inputs the firmware gives the kernel, with its previous PWM command."""
         return np.array([[int(self._sum(f, prev_pwm)) * f.gain for f in self.spec.features]], dtype=np.int64)
+
+    # (the integer range of a many-term kind: ObservationSpec.int_max bounds |value| by raw_max·gain,
+    # which a kind's low/high in [-1, 1] promise; the firmware's _Static_assert checks the same)
 
     def observation(self) -> np.ndarray:
         """The float observation: each feature's sum of its state entries / its ``raw_max``,

@@ -23,8 +23,10 @@ closed form from the two linear current equations before the current limit appli
 The current limit acts while a side is driven (d ≠ 0): the driver then chops to hold i_max, so
 that side's motor sees R_s·i_s + β·E_s, and the battery supplies that times i_s (not d·V_t·i_s:
 the chopping lowers the duty). V_t then solves a quadratic (the saturated sides draw a fixed
-power, the others a current linear in V_t). A shorted motor at zero duty (brake) is not limited:
-its current −E/R flows through the low side, not through the driver's sense resistor.
+power, the others a current linear in V_t). Where holding i_max would take a motor voltage of the
+other sign than the duty (full reverse at more than ~83 % of the no-load speed), the chopper can
+only short the motor: i = −E/R. A shorted motor at zero duty (brake) is not limited either: its
+current −E/R flows through the low side, not through the driver's sense resistor.
 """
 
 from __future__ import annotations
@@ -144,31 +146,51 @@ class Drive:
         lim = self.current_limit_a
         sl = (il > lim or il < -lim) and dl != 0.0
         sr = (ir > lim or ir < -lim) and dr != 0.0
-        if sl or sr:
-            # the saturated sides draw (R·i + E)·i at i = ±i_max; the others (d·V_t − E)/R:
-            # V_t·i_b = P_sat + V_t·Σ_free d·i  ->  q·V_t² − p·V_t + R_b·P_sat = 0
+        if not (sl or sr):
+            return il, ir, sl, sr, vt, dl * il + dr * ir
+        # The driver chops a side past the limit down to ±i_max: that side's motor sees R·i + E
+        # and draws (R·i + E)·i, so V_t solves q·V_t² − p·V_t + R_b·P_sat = 0 with the free
+        # sides' currents (d·V_t − E)/R. A side that would need a motor voltage of the other sign
+        # than its duty (plugging fast: |E| > R·i_max) cannot be chopped to the limit: it is
+        # shorted, i = −E/R, and draws nothing. Holding a side raises V_t, which may push the
+        # other past the limit: solved again then (at most once per side).
+        short_l = short_r = False
+        for _ in range(3):
             p_sat, a, b = 0.0, 0.0, 0.0
             if sl:
                 il = max(-lim, min(lim, il))
-                p_sat = (rl * il + el) * il
-            else:
+                vm = rl * il + el
+                if vm * dl < 0.0:
+                    sl, short_l, il = False, True, -el / rl
+                else:
+                    p_sat = vm * il
+            elif not short_l:
                 a, b = dl * dl / rl, dl * el / rl
             if sr:
                 ir = max(-lim, min(lim, ir))
-                p_sat = p_sat + (rr * ir + er) * ir
-            else:
+                vm = rr * ir + er
+                if vm * dr < 0.0:
+                    sr, short_r, ir = False, True, -er / rr
+                else:
+                    p_sat = p_sat + vm * ir
+            elif not short_r:
                 a, b = a + dr * dr / rr, b + dr * er / rr
             q = 1.0 + self.battery_r_ohm * a
             p = self.battery_v + self.battery_r_ohm * b
             disc = p * p - 4.0 * q * self.battery_r_ohm * p_sat
             vt = (p + math.sqrt(disc if disc > 0.0 else 0.0)) / (2.0 * q)
-            if not sl:
+            free_l, free_r = not (sl or short_l), not (sr or short_r)
+            if free_l:
                 il = (dl * vt - el) / rl
-            if not sr:
+            if free_r:
                 ir = (dr * vt - er) / rr
-            ib = p_sat / vt + (0.0 if sl else dl * il) + (0.0 if sr else dr * ir)
-            return il, ir, sl, sr, vt, ib
-        return il, ir, sl, sr, vt, dl * il + dr * ir
+            new_l = free_l and (il > lim or il < -lim) and dl != 0.0
+            new_r = free_r and (ir > lim or ir < -lim) and dr != 0.0
+            if not (new_l or new_r):
+                break
+            sl, sr = sl or new_l, sr or new_r
+        ib = p_sat / vt + (dl * il if free_l else 0.0) + (dr * ir if free_r else 0.0)
+        return il, ir, sl, sr, vt, ib
 
     def damping(self, dl: float, dr: float, back: bool = False) -> tuple[float, float]:
         """−∂τ_s/∂Ω_s per side (unsaturated, battery coupling neglected) [N·m·s/rad], driving

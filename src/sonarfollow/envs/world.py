@@ -364,15 +364,17 @@ class World:
 
     # -- stepping ------------------------------------------------------------------------------
     def top_speed_m_s(self) -> float:
-        """This robot's straight-line speed at full duty on both sides [m/s]: its own drive,
-        battery and friction, 2 s from rest on the Python reference core (the same figure
-        whichever core steps the world). Whether it can keep a leader depends on it."""
+        """This robot's straight-line top speed [m/s]: full duty on its weaker side, the stronger
+        side trimmed until it drives straight (mismatched motors would otherwise circle at their
+        mean speed), 3 s from rest on the Python reference core (the same figure whichever core
+        steps the world). Whether it can keep a leader depends on it."""
         if getattr(self, "_top_speed", None) is None:
             core = PyCore(self.robot.params)
-            core.hold(1.0, 1.0, self.h)
-            v = (0.0, 0.0, 0.0)
-            for _ in range(int(round(2.0 / self.h))):
+            v, trim = (0.0, 0.0, 0.0), 0.0  # > 0: the right side trimmed, < 0: the left
+            for _ in range(int(round(3.0 / self.h))):
+                core.hold(1.0 - max(0.0, -trim), 1.0 - max(0.0, trim), self.h)
                 v = core.step(*v)[:3]
+                trim = min(0.5, max(-0.5, trim + 0.5 * v[2]))  # turning left (ω > 0): the right side is stronger
             self._top_speed = math.hypot(v[0], v[1])
         return self._top_speed
 

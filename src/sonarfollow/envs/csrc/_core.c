@@ -94,21 +94,44 @@ static void currents(const Params *p, double dl, double dr, double wl, double wr
     double lim = p->current_limit_a;
     int sl = (il > lim || il < -lim) && dl != 0.0;
     int sr = (ir > lim || ir < -lim) && dr != 0.0;
-    if (sl || sr) { /* Drive.currents: the saturated sides draw (R i + E) i, V_t from the quadratic */
-        double p_sat = 0.0;
+    if (!(sl || sr)) {
+        o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = dl * il + dr * ir;
+        return;
+    }
+    /* Drive.currents: the saturated sides chopped to the limit draw (R i + E) i, V_t from the
+     * quadratic; a side that would need the other sign of voltage is shorted (i = -E/R); again
+     * while holding one pushes the other past the limit */
+    int short_l = 0, short_r = 0, free_l = 1, free_r = 1;
+    double p_sat = 0.0;
+    for (int pass = 0; pass < 3; pass++) {
+        p_sat = 0.0;
         a = 0.0;
         b = 0.0;
         if (sl) {
             il = py_clip(il, lim);
-            p_sat = (rl * il + el) * il;
-        } else {
+            double vm = rl * il + el;
+            if (vm * dl < 0.0) {
+                sl = 0;
+                short_l = 1;
+                il = -el / rl;
+            } else {
+                p_sat = vm * il;
+            }
+        } else if (!short_l) {
             a = dl * dl / rl;
             b = dl * el / rl;
         }
         if (sr) {
             ir = py_clip(ir, lim);
-            p_sat = p_sat + (rr * ir + er) * ir;
-        } else {
+            double vm = rr * ir + er;
+            if (vm * dr < 0.0) {
+                sr = 0;
+                short_r = 1;
+                ir = -er / rr;
+            } else {
+                p_sat = p_sat + vm * ir;
+            }
+        } else if (!short_r) {
             a = a + dr * dr / rr;
             b = b + dr * er / rr;
         }
@@ -116,13 +139,18 @@ static void currents(const Params *p, double dl, double dr, double wl, double wr
         double pp = p->battery_v + p->battery_r_ohm * b;
         double disc = pp * pp - 4.0 * q * p->battery_r_ohm * p_sat;
         vt = (pp + sqrt(disc > 0.0 ? disc : 0.0)) / (2.0 * q);
-        if (!sl) il = (dl * vt - el) / rl;
-        if (!sr) ir = (dr * vt - er) / rr;
-        double ib = p_sat / vt + (sl ? 0.0 : dl * il) + (sr ? 0.0 : dr * ir);
-        o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = ib;
-        return;
+        free_l = !(sl || short_l);
+        free_r = !(sr || short_r);
+        if (free_l) il = (dl * vt - el) / rl;
+        if (free_r) ir = (dr * vt - er) / rr;
+        int new_l = free_l && (il > lim || il < -lim) && dl != 0.0;
+        int new_r = free_r && (ir > lim || ir < -lim) && dr != 0.0;
+        if (!(new_l || new_r)) break;
+        sl = sl || new_l;
+        sr = sr || new_r;
     }
-    o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = dl * il + dr * ir;
+    double ib = p_sat / vt + (free_l ? dl * il : 0.0) + (free_r ? dr * ir : 0.0);
+    o->il = il; o->ir = ir; o->sl = sl; o->sr = sr; o->vt = vt; o->ib = ib;
 }
 
 /* robot.hold (with Drive.effective_duty and Drive.damping) */
