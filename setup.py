@@ -25,7 +25,8 @@ FLAGS = ["-O2", "-std=c11", "-ffp-contract=off", "-fno-fast-math", "-fno-builtin
          "-fno-builtin-sincos", "-fno-builtin-atan2", "-Wall", "-Wextra", "-Wno-unused-parameter",
          "-Wno-missing-field-initializers", "-Wno-cast-function-type"]
 
-FIRMWARE_SKIP = shutil.ignore_patterns("build-*", "*.log", "harness", "harness-*", "*.o", "*.elf", "*.hex")
+FIRMWARE_SKIP = shutil.ignore_patterns("build-*", "*.log", "harness", "harness-*", "*.o", "*.elf", "*.hex",
+                                       "__pycache__", "*.pyc")
 
 
 class BuildPyWithFirmware(build_py):

@@ -79,7 +79,7 @@ endif
 	  MONITOR_PORT=$(PORT) >$(BUILD).log 2>&1 || { mkdir -p $(BUILD); tail -40 $(BUILD).log; exit 1; }
 
 size: build
-	@python3 tools/size.py $(ELF) --flash-limit $(FLASH_LIMIT) --sram-limit $(SRAM_LIMIT) \
+	@$(PYTHON) tools/size.py $(ELF) --flash-limit $(FLASH_LIMIT) --sram-limit $(SRAM_LIMIT) \
 	  --flash-goal $(FLASH_GOAL) --sram-goal $(SRAM_GOAL) --flash-budget $(FLASH_BUDGET) --sram-budget $(SRAM_BUDGET)
 
 # uno: Optiboot at 115200, reset by the board's USB-serial chip. hercules: no USB-serial chip of

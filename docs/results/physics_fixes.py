@@ -156,6 +156,25 @@ def render(data: dict) -> str:
                 _ci(v[m]) if m == "track_err_median_m" else
                 f"{100 * v[m][0]:.1f} % [{100 * v[m][1]:.1f}, {100 * v[m][2]:.1f}]" for m in METRICS)
                 + f" | {feas} | {lb} |")
+    retrain = ROOT / "docs" / "experiments" / "retrain-fixed-world"
+    cmp = read_json(retrain / "compare_vs_shipped.json")
+    lines += ["", "## Retraining in the fixed world", "",
+              "`sonarfollow train --seeds 0,1,2` in the fixed world (3.0 M steps each; the run reports and the seeds "
+              "table are in [retrain-fixed-world/](retrain-fixed-world/report.md)); the best on its own validation "
+              "score, seed 0, against the shipped policy on the same validation seeds (`sonarfollow compare`, 20 a "
+              "scenario, `compare_vs_shipped.json`):", "",
+              "| policy | world | score | track err p50 [m] | left behind | echo lost | in ±5 cm |", "|---|---|---|---|---|---|---|"]
+    for group in ("old", "new"):
+        for name, worlds in cmp[group].items():
+            for world in ("nominal", "randomised", "both"):
+                w = worlds[world]
+                lines.append(f"| {name if world == 'nominal' else ''} | {world} | {w['score']:.3f} | "
+                             f"{w['track_err_median_m']:.3f} | {100 * w['left_behind_rate']:.1f} % | "
+                             f"{100 * w['lost_rate']:.1f} % | {100 * w['in_band']:.1f} % |")
+    lines += ["", "The retrained policy is worse on validation (in the randomised world it leaves the leader behind "
+              "in 10 episodes the shipped one follows, none the other way: McNemar p 0.002), so the shipped policy "
+              "stays; its firmware header is re-exported in the fixed world (quantisation-aware fine-tuning "
+              "rolls out in it)."]
     return "\n".join(lines) + "\n"
 
 

@@ -61,8 +61,10 @@ def policy_export(tmp_path_factory):
     model = PPO("MlpPolicy", SonarFollowEnv(), seed=3, device="cpu", n_steps=64, batch_size=64,
                 policy_kwargs={"net_arch": {"pi": [16, 16], "vf": [16]}, "activation_fn": torch.nn.ReLU})
     model.save(d / "model.zip")
-    export_c(d / "model.zip", d / "export")
-    q, _, _ = build_c_export(d / "model.zip")
+    # post-training quantisation, said here: a session fixture is made before the tests' autouse
+    # fixture turns QAT off, and two QAT exports of an untrained policy cost ~3 minutes
+    export_c(d / "model.zip", d / "export", qat=False)
+    q, _, _ = build_c_export(d / "model.zip", qat=False)
     return q, d / "export" / "sf_policy_data.h"
 
 

@@ -107,13 +107,24 @@ def ensure_harness(board: str = DEFAULT_BOARD) -> Path:
     return path
 
 
+def _firmware_sources() -> list[Path]:
+    src = FIRMWARE_DIR / "sonarfollow"
+    return [p for p in src.rglob("*") if p.is_file()] + [FIRMWARE_DIR / "Makefile", FIRMWARE_DIR / "arduino.mk"]
+
+
 def ensure_firmware(elf: Path = DEFAULT_ELF) -> Path:
-    """The firmware ELF; the default policy build is made when missing."""
-    if not elf.exists():
-        if elf != DEFAULT_ELF:
+    """The firmware ELF; the default policy build is made when missing or older than its sources
+    (an installed package upgraded in place keeps its cache folder: its old build is not reused)."""
+    def stale() -> bool:
+        return not elf.exists() or any(p.stat().st_mtime > elf.stat().st_mtime for p in _firmware_sources())
+
+    if elf != DEFAULT_ELF:
+        if not elf.exists():
             raise FirmwareError(f"firmware ELF not found: {elf} (build it with make -C firmware)")
+        return elf
+    if stale():
         with _build_lock():
-            if not elf.exists():
+            if stale():
                 _make(f"BUILD={elf.parent}")
     return elf
 

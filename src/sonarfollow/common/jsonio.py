@@ -35,7 +35,7 @@ NULLS: dict[str, float] = {
     "rms_gap_m_ci": math.nan,
     "track_err_median_m": math.nan,  # a summary of no episode (a scenario with none trackable)
     "track_err_mean_m": math.nan,
-    "track_err_ratio": math.nan,  # paired comparisons (agents/paired.py): too few pairs, or a zero median
+    "track_err_ratio": math.nan,  # paired comparisons (evaluation/paired.py): too few pairs, or a zero median
     "track_err_ratio_ci": math.nan,
     "left_behind_diff_ci": math.nan,
     "lost_diff_ci": math.nan,

@@ -101,7 +101,9 @@ KINDS: dict[str, FeatureKind] = {}
 
 
 def register(kind: FeatureKind) -> FeatureKind:
-    """Add a feature kind (the observation groups an env config may choose grow with it)."""
+    """Add a feature kind (the observation groups an env config may choose grow with it). Called
+    in this module, before :data:`FEATURE_GROUPS` is read: the env config's schema takes the
+    groups at import."""
     if kind.name in KINDS or any(k.group == kind.group for k in KINDS.values()):
         raise ValueError(f"feature kind {kind.name} / group {kind.group}: already defined")
     KINDS[kind.name] = kind
@@ -235,8 +237,9 @@ class ObservationSpec:
         return np.rint(obs * raw_max).astype(np.int64) * gain
 
     def signature(self) -> str:
-        """A short hash of the layout (names, scales): a policy header and the firmware agree on it."""
-        text = ";".join(f"{f.name}:{f.raw_max}:{f.gain}" for f in self.features)
+        """A short hash of the layout (names, scales, what each input reads): a policy header and
+        the firmware agree on it."""
+        text = ";".join(f"{f.name}:{f.raw_max}:{f.gain}:{KINDS[f.kind].scale}:{f.terms}" for f in self.features)
         return hashlib.sha256(text.encode()).hexdigest()[:8]
 
     def random_observations(self, n: int, seed: int) -> np.ndarray:

@@ -9,7 +9,7 @@ configuration (loaded and validated once), one action array is checked and clipp
 them at once, and the observations are written straight into one preallocated ``(N, n)`` array
 — no subprocesses, no pipes, no pickling of observations and infos per step, which is what an
 8-env ``SubprocVecEnv`` spends most of its time on. With the compiled core the whole batch steps
-in one compiled call (``_core.step_envs``, ``envs/_batch.c``: per env the period, the readings,
+in one compiled call (``_core.step_envs``, ``envs/csrc/_batch.c``: per env the period, the readings,
 the rewards, the info dict and the observation row); each world keeps its own pymunk space (one
 filtered space for all would have to put every world at the same coordinates to stay bit-exact,
 and its broadphase then costs more than separate spaces: measured). Env i of the batch is the
@@ -94,7 +94,7 @@ class SonarFollowVectorEnv(VectorEnv):
         self._consts = self._compiled_consts()
 
     def _compiled_consts(self) -> tuple | None:
-        """What ``_core.step_envs`` (the whole batch's step in one compiled call, ``envs/_batch.c``)
+        """What ``_core.step_envs`` (the whole batch's step in one compiled call, ``envs/csrc/_batch.c``)
         needs of the shared configuration (the single env's), or None: each env steps itself."""
         return self.envs[0]._consts
 

@@ -28,7 +28,7 @@ class Scenario:
     trackable = True
     """Whether a follower can keep the leader at all (the oracle, which knows where it is, keeps
     its band more than half the time); False: it tests the search, not the tracking, and every
-    table flags it (``agents/evaluate.py``)."""
+    table flags it (``evaluation/evaluate.py``)."""
     uses_pose = False
     room_walls: tuple[tuple[float, float, float, float], ...] = ()
     """Rooms (x0, y0, x1, y1) whose walls the world builds, seen from inside."""
@@ -51,7 +51,7 @@ class Scenario:
 
     STATE = ("turning", "done", "target")
     """What a script changes as it runs: the compiled command reads it before each run and
-    writes it back (``envs/_period.c``); every other attribute is a parameter it was built with."""
+    writes it back (``envs/csrc/_period.c``); every other attribute is a parameter it was built with."""
 
     def __setattr__(self, name: str, value) -> None:
         object.__setattr__(self, name, value)
@@ -71,16 +71,17 @@ class Scenario:
         raise NotImplementedError
 
     PEAK_SPEED_M_S: float | None = None
-    """The most this scenario's leader is ever commanded [m/s] (None: ``leader.max_speed_m_s``)."""
+    """The most this scenario's leader is ever commanded [m/s] (None: ``leader.max_speed_m_s``;
+    a number: a fixed speed of the script, whatever ``max_speed_m_s`` says)."""
 
     @classmethod
     def peak_speed_m_s(cls, max_speed_m_s: float) -> float:
         """The leader's stated peak speed: what the follower must be able to reach to keep it."""
-        return max_speed_m_s if cls.PEAK_SPEED_M_S is None else min(cls.PEAK_SPEED_M_S, max_speed_m_s)
+        return max_speed_m_s if cls.PEAK_SPEED_M_S is None else cls.PEAK_SPEED_M_S
 
     def compiled(self) -> tuple[str, tuple[float, ...]] | None:
         """The kind and parameters of this command transcribed in C (``_core.Leader``,
-        ``envs/_period.c``), or None: the compiled loop calls :meth:`command` back."""
+        ``envs/csrc/_period.c``), or None: the compiled loop calls :meth:`command` back."""
         return None
 
     def u(self, lo: float, hi: float) -> float:

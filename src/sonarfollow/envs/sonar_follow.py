@@ -143,7 +143,7 @@ class SonarFollowEnv(gym.Env):
         self._obs1 = np.zeros((1, self.observation_space.shape[0]), dtype=np.float32)
 
     def _compiled_step_consts(self) -> tuple | None:
-        """What the compiled step (``_core.step_envs``, ``envs/_batch.c``) needs of this env's
+        """What the compiled step (``_core.step_envs``, ``envs/csrc/_batch.c``) needs of this env's
         configuration, or None: :meth:`_step_reference` steps it (the Python reference core,
         or a CPython whose ``sum`` is not the plain one _batch.c transcribes)."""
         if core.choice() != "compiled" or sys.version_info >= (3, 12):

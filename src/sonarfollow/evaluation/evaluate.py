@@ -84,7 +84,7 @@ VALIDATION_SEED_BASE = 2_000_000
 """Validation seeds, per scenario: + 0..49 the periodic evaluation during training, + 50..99 its
 finalists' (:func:`sonarfollow.training.train.choose_finalist`), + 100..199 ``sonarfollow compare``,
 + 200..299 ``sonarfollow int8-check``, + 300..399 ``sonarfollow sensitivity``, + 400..599 ``sonarfollow
-fidelity`` (``agents/fidelity.py``), + 900..904 the test that the flagged scenarios are the oracle's failures."""
+fidelity`` (``evaluation/fidelity.py``), + 900..904 the test that the flagged scenarios are the oracle's failures."""
 FINALIST_SEED_BASE = VALIDATION_SEED_BASE + 50
 COMPARE_SEED_BASE = VALIDATION_SEED_BASE + 100
 FLOOR_SEED_BASE = VALIDATION_SEED_BASE + 200

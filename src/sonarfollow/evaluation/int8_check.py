@@ -22,7 +22,7 @@ copies: a change of the copies' own kind fails a given metric about once in a hu
 (Student's t, 6 degrees of freedom); the largest of four copies, the first rule tried, would
 have failed one of the eight metrics in about half the checks. Measured on the five default-budget
 seeds (README, "How good int8 is"; then on the in-beam RMS): the perturbed copies moved the RMS gap
-error by up to 17 %, the time in band by up to 2.7 points. ``sonarfollow fidelity`` (``agents/fidelity.py``)
+error by up to 17 %, the time in band by up to 2.7 points. ``sonarfollow fidelity`` (``evaluation/fidelity.py``)
 is the bar in a statistical form: paired, on 900 episodes per world.
 """
 

@@ -56,7 +56,7 @@ def pair(a: list[Episode], b: list[Episode]) -> tuple[list[Episode], list[Episod
 def _interval(data: tuple[np.ndarray, ...], statistic, seed: int, resamples: int) -> tuple[float, float]:
     """The 95 % paired bootstrap interval of ``statistic`` (``scipy.stats.bootstrap``, the pairs
     resampled together), read by order statistics of its bootstrap distribution as the summaries'
-    intervals are (``agents/evaluate.py``)."""
+    intervals are (``evaluation/evaluate.py``)."""
     from scipy.stats import bootstrap
 
     if len(data[0]) < 2:

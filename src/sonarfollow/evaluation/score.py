@@ -38,7 +38,7 @@ def score(summary: dict) -> float:
 def rms_or_worst(summary: dict) -> float:
     """The in-beam RMS gap error, or 5 m where it is undefined (the leader never in the beam).
     The selection score keeps it (evaluation v2 left model selection as it was); the tables
-    show the tracking error over every step instead (``agents/evaluate.py``)."""
+    show the tracking error over every step instead (``evaluation/evaluate.py``)."""
     rms = summary["in_beam_rms_m"] if "in_beam_rms_m" in summary else summary["rms_gap_m"]  # or written before v2
     return rms if math.isfinite(rms) else 5.0
 

@@ -38,11 +38,12 @@ SOURCE_S_PATH = CONFIG_DIR / "agents" / "s_path_source.yaml"
 # (folders are hashed file by file), so that a change to the physics or a controller reruns
 # what it changes and nothing else.
 WORLD = ["contract", "common/config.py", "envs", "configs/env"]
-EVALUATION = ["evaluation/evaluate.py", "agents/base.py"]
+EVALUATION = ["evaluation/evaluate.py", "agents/registry.py"]
 STAGE_SOURCES = {
     "baseline": [*WORLD, *EVALUATION, "agents/s_path.py", "configs/agents"],
     "oracle": [*WORLD, *EVALUATION, "agents/s_path.py", "agents/oracle.py", "configs/agents"],
-    "train": [*WORLD, *EVALUATION, "training/train.py", "agents/asymmetric.py", "agents/ppo.py", "agents/s_path.py",
+    "train": [*WORLD, *EVALUATION, "training/train.py", "evaluation/score.py", "agents/asymmetric.py", "agents/ppo.py",
+              "agents/s_path.py",
               "configs/agents", "export/actor.py",
               "configs/train/ppo.yaml"],  # the base every partial training config is merged over
     "evaluate": [*WORLD, *EVALUATION, "agents/ppo.py", "export/actor.py"],

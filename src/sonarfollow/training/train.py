@@ -168,7 +168,7 @@ class TrainConfig(_TrainModel):
     total_timesteps: int = Field(ge=1, le=MAX_STEPS)
     n_envs: int = Field(ge=1, le=64)
     vec_env: Literal["subproc", "batched"] = "batched"
-    """How the n_envs are stepped: ``batched`` (``agents/vec_env.py``: all in this process, no
+    """How the n_envs are stepped: ``batched`` (``training/vec_env.py``: all in this process, no
     pipes; 1.3–1.6x faster for 8 envs on 2 cores) or ``subproc`` (SB3's SubprocVecEnv, one
     process per env). The same envs, seeds and trajectories: the same trained model bit for bit."""
     env_config: str | None = None

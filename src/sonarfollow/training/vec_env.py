@@ -176,7 +176,7 @@ class SubprocBatchedVecEnv(VecEnv):
 
     Env i is the same env as env i of ``BatchedVecEnv(n_envs)`` (seed ``s + i``, the same
     observations bit for bit): how many workers step them changes the speed, not the results.
-    The workers die with the process that made them (``agents/children.py``).
+    The workers die with the process that made them (``common/children.py``).
     """
 
     def __init__(self, n_envs: int, workers: int, config: EnvConfig | str | None = None,

@@ -323,6 +323,8 @@ int sf_read_fields(PyObject *o, const SfField *fields, size_t n, void *base, con
         char *dst = (char *)base + f->offset;
         PyObject *v = PyObject_GetAttrString(o, f->name);
         if (v == NULL) {
+            if (!PyErr_ExceptionMatches(PyExc_AttributeError)) return -1; /* a property that raised: as it is */
+            PyErr_Clear();
             PyErr_Format(PyExc_TypeError, "%s has no field %s", what, f->name);
             return -1;
         }
@@ -334,11 +336,22 @@ int sf_read_fields(PyObject *o, const SfField *fields, size_t n, void *base, con
             *(long *)dst = PyLong_AsLong(v);
             bad = PyErr_Occurred() != NULL;
         } else if (f->kind == 'p') {
-            int b = PyObject_IsTrue(v);
-            *(int *)dst = b;
-            bad = b < 0;
-        } else {
-            bad = !PyArg_ParseTuple(v, "dd", (double *)dst, (double *)dst + 1);
+            if (PyBool_Check(v)) *(int *)dst = v == Py_True;
+            else bad = !PyErr_Format(PyExc_TypeError, "a bool, got %R", v);
+        } else { /* a pair of floats: any sequence of two */
+            PyObject *seq = PySequence_Fast(v, "a sequence of two floats");
+            if (seq == NULL) bad = 1;
+            else {
+                if (PySequence_Fast_GET_SIZE(seq) != 2) {
+                    bad = !PyErr_Format(PyExc_TypeError, "two floats, got %zd values", PySequence_Fast_GET_SIZE(seq));
+                } else {
+                    for (int k = 0; k < 2 && !bad; k++) {
+                        ((double *)dst)[k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, k));
+                        bad = PyErr_Occurred() != NULL;
+                    }
+                }
+                Py_DECREF(seq);
+            }
         }
         Py_DECREF(v);
         if (bad) {
@@ -361,7 +374,13 @@ static int Core_init(Core *self, PyObject *args, PyObject *kwds) {
         sf_read_fields(solver, SOLVER_FIELDS, sizeof SOLVER_FIELDS / sizeof *SOLVER_FIELDS, p, "Core: solver"))
         return -1;
     drive = PyObject_GetAttrString(params, "drive");
-    if (drive == NULL) return -1;
+    if (drive == NULL) {
+        if (PyErr_ExceptionMatches(PyExc_AttributeError)) {
+            PyErr_Clear();
+            PyErr_SetString(PyExc_TypeError, "Core: params has no field drive");
+        }
+        return -1;
+    }
     int bad = sf_read_fields(drive, DRIVE_FIELDS, sizeof DRIVE_FIELDS / sizeof *DRIVE_FIELDS, p, "Core: params.drive");
     Py_DECREF(drive);
     if (bad) return -1;
@@ -552,7 +571,7 @@ static PyTypeObject CoreType = {
 };
 
 static struct PyModuleDef coremodule = {PyModuleDef_HEAD_INIT, "_core",
-                                        "The follower's physics step, compiled (see envs/_core.c).", -1, NULL};
+                                        "The follower's physics step, compiled (see envs/csrc/_core.c).", -1, NULL};
 
 PyMODINIT_FUNC PyInit__core(void) {
     PyObject *m = PyModule_Create(&coremodule);

@@ -537,21 +537,37 @@ static int read_beam(PyObject *pr, PyObject *pth, PyObject *psl, double *r, doub
 
 static int Sonar_init(Sonar *S, PyObject *args, PyObject *kwds) {
     static char *kwlist[] = {"max_range_m", "corner_range_m", "tan_mirror", "beam_r", "beam_th", "beam_slope",
-                             "beam_max_rad", "iterations", "tol_m", "small_r", "small_th", "small_slope", NULL};
+                             "cull_rad", "iterations", "tol_m", "small_r", "small_th", "small_slope", NULL};
     PyObject *br, *bth, *bsl, *sr, *sth, *ssl;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdidOOO", kwlist, &S->max_r, &S->corner_r, &S->tan_m, &br,
-                                     &bth, &bsl, &S->beam_max, &S->iterations, &S->tol_m, &sr, &sth, &ssl))
+    double max_r, corner_r, tan_m, cull, tol_m;
+    int iterations;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "dddOOOdidOOO", kwlist, &max_r, &corner_r, &tan_m, &br, &bth, &bsl,
+                                     &cull, &iterations, &tol_m, &sr, &sth, &ssl))
         return -1;
-    int nb = read_beam(br, bth, bsl, S->br, S->bth, S->bslope, "beam");
-    if (nb < 0) return -1;
-    int ns = read_beam(sr, sth, ssl, S->sr, S->sth, S->sslope, "small-target beam");
-    if (ns < 0) return -1;
-    S->nb = nb;
-    S->ns = ns;
-    if (S->iterations < 1) {
-        PyErr_Format(PyExc_ValueError, "Sonar: iterations must be >= 1, got %d", S->iterations);
+    if (iterations < 1) {
+        PyErr_Format(PyExc_ValueError, "Sonar: iterations must be >= 1, got %d", iterations);
         return -1;
     }
+    /* everything read and checked before the object changes: a failed (re-)init leaves it as it was */
+    double b[3][MAX_BEAM_POINTS], s[3][MAX_BEAM_POINTS];
+    int nb = read_beam(br, bth, bsl, b[0], b[1], b[2], "beam");
+    if (nb < 0) return -1;
+    int ns = read_beam(sr, sth, ssl, s[0], s[1], s[2], "small-target beam");
+    if (ns < 0) return -1;
+    memcpy(S->br, b[0], sizeof b[0]);
+    memcpy(S->bth, b[1], sizeof b[1]);
+    memcpy(S->bslope, b[2], sizeof b[2]);
+    memcpy(S->sr, s[0], sizeof s[0]);
+    memcpy(S->sth, s[1], sizeof s[1]);
+    memcpy(S->sslope, s[2], sizeof s[2]);
+    S->max_r = max_r;
+    S->corner_r = corner_r;
+    S->tan_m = tan_m;
+    S->beam_max = cull;
+    S->iterations = iterations;
+    S->tol_m = tol_m;
+    S->nb = nb;
+    S->ns = ns;
     return 0;
 }
 
