@@ -58,9 +58,14 @@ def _episodes(rows: list[dict], first: int | None = None) -> list[Episode]:
 def render_fidelity(data: dict) -> list[str]:
     from sonarfollow.evaluation.fidelity import table
 
+    import json
+
     c = data.pop("checked")
-    return ["## Fidelity: int8 and the firmware against float", "",
-            f"`sonarfollow fidelity --firmware` ({c['seeds_per_scenario']} validation seeds per scenario from "
+    firmware = "firmware" in json.dumps(data)
+    return ["## Fidelity: int8" + (" and the firmware" if firmware else "") + " against float", "",
+            ("" if firmware else "The shipped header re-exported in the fixed world, on the host (the firmware runs "
+             "the same integers: bit-exact tests; its own run in the loop, `--firmware`, was not repeated). "),
+            f"`sonarfollow fidelity{' --firmware' if firmware else ''}` ({c['seeds_per_scenario']} validation seeds per scenario from "
             f"{c['seed_base']:,}, each world; `{FIDELITY.name}`). The bar: the paired 95 % interval of the median "
             "tracking-error ratio within [0.95, 1.05], and no outcome worse by an exact McNemar test at p < 0.05.",
             "", table(data)]

@@ -94,7 +94,11 @@ def test_stages_json_is_strict_and_a_new_pipeline_reads_back_what_it_meant(tmp_p
     follower loses the receding leader for good (reacquire ∞) and never has the absent one in
     its beam (RMS undefined). stages.json takes a strict parser; the next pipeline reads ∞ back
     and its report prints it."""
-    (tmp_path / "env.yaml").write_text("episode: {scenarios: [leaving_cones, absent_then_appearing]}\n")
+    # (corners seen within the faces' beam to 1 m, the geometry these two episodes were chosen for:
+    # with the wider small-target beam the S-path keeps both leaders in view)
+    (tmp_path / "env.yaml").write_text("episode: {scenarios: [leaving_cones, absent_then_appearing]}\n"
+                                       "sonar: {corner_echo_range_m: 1.0, small_target_half_width_deg: "
+                                       "[[0.15, 20.0], [0.45, 9.5], [1.45, 9.5], [2.6, 2.6]]}\n")
     run_cfg = yaml.safe_load(DEFAULT_RUN_CONFIG.read_text())
     run_cfg.update(env_config=str(tmp_path / "env.yaml"), workers=1)
     run_cfg["quick"]["episode_duration_s"] = 7.0
