@@ -2,13 +2,14 @@
 published figures, turning in place and top speeds over randomised robots, and the suite's
 figures of the policy shipped before the fixes, re-measured in the fixed world.
 
-    .venv/bin/python docs/results/physics_fixes.py --suite-before docs/results/evaluation_v2.json \\
+    .venv/bin/python docs/results/physics_fixes.py --suite-before OLD_EVALUATION_V2_JSON \\
         --suite-after DIR     # DIR/<agent>-<world>/metrics.json: `sonarfollow evaluate --seeds 20 [--robustness]`
     .venv/bin/python docs/results/physics_fixes.py --render   # only docs/experiments/physics-fixes.md from the JSON
 
 The model figures are measured afresh each time (a few seconds); the suite comparison is read
-from the episodes of evaluation v2 (its first 20 seeds a scenario: the suite) and from the
-re-measured suite.
+from the episodes of evaluation v2 measured before the fixes (its first 20 seeds a scenario: the
+suite; ``git show 2eea39f:docs/results/evaluation_v2.json``, since re-measured in the fixed
+world) and from the re-measured suite.
 """
 
 from __future__ import annotations

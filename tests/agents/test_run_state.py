@@ -174,6 +174,7 @@ def test_ship_refuses_an_unfinished_run_unless_allowed(tmp_path, finished_run, m
     shutil.copytree(finished_run[0], run)
     monkeypatch.setattr(shipping, "DEFAULT_MODEL", tmp_path / "shipped" / "policy.zip")
     monkeypatch.setattr(shipping, "GENERATED_DIR", tmp_path / "generated")
+    monkeypatch.setattr(shipping, "SHIPPED_REPORT", tmp_path / "shipped" / "report")  # not the docs' own
     meta = read_json(run / "meta.json")
     write_json(run / "meta.json", {**meta, "status": "running", "pid": _dead_pid(), "host": socket.gethostname()})
     with pytest.raises(runstate.RunStateError, match=r"is not finished \(status: killed\?.*--allow-unfinished"):
