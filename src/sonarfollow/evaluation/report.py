@@ -77,10 +77,17 @@ def write_report(pipe) -> Path:
                   "Median tracking error ratio and failure-rate differences, 95 % paired bootstrap intervals; "
                   "exact McNemar test on the episodes where only one of the two failed.", "",
                   paired_table(pairs), ""]
-    rob = st.get("robustness", {}).get("result")
+    rob = dict(st.get("robustness", {}).get("result") or {})
+    split = rob.pop("feasibility", None)
     if rob:
         lines += ["## Robustness suite (the same scenarios in seeded randomised worlds, seeds 3,000,000+)", "",
                   comparison_table({LABELS[k]: v for k, v in rob.items()}), ""]
+    if split:
+        rows = {f"{LABELS[k]}, {what}": s[part] for part, what in (("feasible", "robot could follow"),
+                                                                    ("infeasible", "leader outran the robot"))
+                for k, s in split.items() if part in s}
+        lines += ["### The episodes the robot could follow, and those it could not (pooled: the leader's peak "
+                  "speed against this robot's top speed)", "", comparison_table(rows), ""]
     seeds = st.get("seeds", {}).get("result", {}).get("per_seed")
     if seeds:
         chosen = st["seeds"]["result"]["chosen_seed"]

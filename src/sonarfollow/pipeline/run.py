@@ -313,10 +313,14 @@ class Pipeline:
     def _run_robustness(self) -> dict:
         """Every controller again, in seeded randomised worlds (the robustness suite)."""
         elf = self.fw_dir / "policy" / "sonarfollow.elf"
-        out = {}
+        out, split = {}, {}
         for key, spec, kw in (("baseline", "s-path", {}), ("oracle", "oracle", {}), ("evaluate", str(self.model), {}),
                               ("int8", f"int8:{self.model}", self._run_exported()), ("loop", "firmware", {"elf": str(elf)})):
-            out[key] = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["overall"]
+            by = self._eval(spec, f"robustness/{key}", robustness=True, **kw)["by_scenario"]
+            out[key] = by["overall"]
+            split[key] = {k: by[k] for k in ("feasible", "infeasible") if k in by}  # a leader outran its robot
+        if any(split.values()):
+            out["feasibility"] = split
         return out
 
     def _run_in_the_loop(self) -> dict:
