@@ -106,6 +106,25 @@ def inputs_driver_c(max_ticks: int) -> str:
     return INPUTS_DRIVER_C % (max_ticks, max_ticks)
 
 
+def run_inputs_driver(exe, spec, rng, n: int, echo_prob: float) -> np.ndarray:
+    """Random readings and previous commands through the driver program and through the Python
+    input state: the two must give the same integers; returns the driver's."""
+    steps = []
+    for _ in range(n):
+        ticks = [int(rng.integers(1, spec.max_ticks + 300)) if rng.random() < echo_prob else 0 for _ in range(2)]
+        steps.append((*ticks, *rng.integers(-255, 256, 2).tolist()))
+    res = subprocess.run([str(exe)], input="\n".join(" ".join(map(str, s)) for s in steps) + "\n",
+                         capture_output=True, text=True, check=True)
+    got = np.array([list(map(int, line.split())) for line in res.stdout.splitlines()])
+    st = InputState(spec)
+    want = []
+    for tl, tr, pl, pr in steps:
+        st.push((tl, tr))
+        want.append(st.firmware_inputs((pl, pr))[0])
+    np.testing.assert_array_equal(got, np.array(want))
+    return got
+
+
 @pytest.fixture(scope="module")
 def c_inputs(tmp_path_factory):
     """sf_inputs.c for the host under ASan/UBSan, driven by a tiny stdin/stdout program."""
@@ -126,21 +145,7 @@ def c_inputs(tmp_path_factory):
 
 def test_c_inputs_equal_the_python_input_state(c_inputs):
     spec, exe = c_inputs
-    rng = np.random.default_rng(0)
-    steps = []
-    for _ in range(3000):
-        echo = rng.random(2) < 0.6  # long silences saturate the counters
-        ticks = [int(rng.integers(1, spec.max_ticks + 300)) if e else 0 for e in echo]
-        steps.append((*ticks, *rng.integers(-255, 256, 2).tolist()))
-    res = subprocess.run([str(exe)], input="\n".join(" ".join(map(str, s)) for s in steps) + "\n",
-                         capture_output=True, text=True, check=True)
-    got = np.array([list(map(int, line.split())) for line in res.stdout.splitlines()])
-    st = InputState(spec)
-    want = []
-    for tl, tr, pl, pr in steps:
-        st.push((tl, tr))
-        want.append(st.firmware_inputs((pl, pr))[0])
-    np.testing.assert_array_equal(got, np.array(want))
+    got = run_inputs_driver(exe, spec, np.random.default_rng(0), 3000, echo_prob=0.6)  # long silences saturate
     assert (got[:, spec.index("since_echo_l")] == 20 * spec.features[spec.index("since_echo_l")].gain).any()
 
 

@@ -60,19 +60,9 @@ with open(f"{d}/main.c", "w") as f:
     f.write(open(f"{d}/driver.c").read() % (spec.max_ticks, spec.max_ticks))
 exe = _compile([*WARN, "-Wno-sign-conversion", "-Wno-conversion", f"-I{d}", f"-I{SRC}", str(SRC / "sf_inputs.c"),
                 f"{d}/main.c"], __import__("pathlib").Path(d) / "inputs")
-steps = []
-for _ in range(2000):
-    ticks = [int(rng.integers(1, spec.max_ticks + 300)) if rng.random() < 0.7 else 0 for _ in range(2)]
-    steps.append((*ticks, *rng.integers(-255, 256, 2).tolist()))
-res = subprocess.run([str(exe)], input="\n".join(" ".join(map(str, s)) for s in steps) + "\n", capture_output=True,
-                     text=True, check=True)
-got = np.array([list(map(int, line.split())) for line in res.stdout.splitlines()])
-st = InputState(spec)
-want = []
-for tl, tr, pl, pr in steps:
-    st.push((tl, tr))
-    want.append(st.firmware_inputs((pl, pr))[0])
-np.testing.assert_array_equal(got, np.array(want))
+from tests.test_contract import run_inputs_driver
+
+got = run_inputs_driver(exe, spec, rng, 2000, echo_prob=0.7)
 assert (got[:, j] < 0).any() and (got[:, j] > 0).any()
 print("ok")
 '''
@@ -88,7 +78,8 @@ def test_a_new_stateless_input_is_one_edit_of_the_contract(tmp_path):
     marker = "# (a new kind of input:"
     assert marker in text
     features.write_text(text.replace(marker, NEW_KIND + "\n" + marker))  # the one edit
-    env = {**os.environ, "PYTHONPATH": str(root / "src")}
+    # the copy's package first; the repository's tests for their shared driver
+    env = {**os.environ, "PYTHONPATH": f"{root / 'src'}{os.pathsep}{FIRMWARE_DIR.parent}"}
     res = subprocess.run([sys.executable, "-m", "sonarfollow.codegen", "--write"], cwd=root, env=env,
                          capture_output=True, text=True)
     assert res.returncode == 0, res.stderr

@@ -5,6 +5,7 @@ the machine that computes them from the readings, the same integers as the firmw
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from dataclasses import dataclass, field
 
@@ -158,8 +159,8 @@ class Feature:
         """Float observation value of one unit of the firmware's integer input."""
         return 1.0 / (self.raw_max * self.gain)
 
-    @property
-    def terms(self) -> tuple[tuple[int, int, int], ...]:
+    @functools.cached_property
+    def terms(self) -> tuple[tuple[int, int, float], ...]:
         """(source number, index, coefficient) of each state entry this input sums."""
         # the coefficient as a float: the sum is then the compiled core's doubles, signed zeros too
         # (−1 · 0 is −0.0 there, and 0 as Python ints)

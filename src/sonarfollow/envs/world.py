@@ -9,6 +9,7 @@ fired in turn), and the period's two readings come back with what happened.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -17,7 +18,7 @@ import pymunk
 
 from sonarfollow.envs.config import EnvConfig
 from sonarfollow.envs.motor import Drive
-from sonarfollow.envs.robot import PyCore, SkidSteer
+from sonarfollow.envs.robot import Params, PyCore, SkidSteer
 from sonarfollow.envs.scenarios import LEADER_ACCEL_M_S2, make_scenario
 from sonarfollow.envs.sonar import (FOLLOWER_CATEGORY, LEADER, NO_ECHO, RAY_FILTER, SonarPair, SonarSignal,
                                     faces_of_box, faces_of_polygon)
@@ -206,6 +207,22 @@ def draw_randomization(cfg: EnvConfig, rng: np.random.Generator) -> Randomized:
     )
 
 
+@functools.lru_cache(maxsize=256)
+def top_speed_m_s(params: Params, h: float) -> float:
+    """A robot's straight-line top speed [m/s]: full duty on its weaker side, the stronger side
+    trimmed until it drives straight (mismatched motors would otherwise circle at their mean
+    speed), 3 s from rest on the Python reference core (the same figure whichever core steps the
+    world). Whether it can keep a leader depends on it. Kept per robot: every episode of a
+    nominal evaluation asks it of the same one."""
+    core = PyCore(params)
+    v, trim = (0.0, 0.0, 0.0), 0.0  # > 0: the right side trimmed, < 0: the left
+    for _ in range(int(round(3.0 / h))):
+        core.hold(1.0 - max(0.0, -trim), 1.0 - max(0.0, trim), h)
+        v = core.step(*v)[:3]
+        trim = min(0.5, max(-0.5, trim + 0.5 * v[2]))  # turning left (ω > 0): the right side is stronger
+    return math.hypot(v[0], v[1])
+
+
 class World:
     def __init__(self, cfg: EnvConfig, rng: np.random.Generator, scenario: str):
         self.cfg = cfg
@@ -364,19 +381,8 @@ class World:
 
     # -- stepping ------------------------------------------------------------------------------
     def top_speed_m_s(self) -> float:
-        """This robot's straight-line top speed [m/s]: full duty on its weaker side, the stronger
-        side trimmed until it drives straight (mismatched motors would otherwise circle at their
-        mean speed), 3 s from rest on the Python reference core (the same figure whichever core
-        steps the world). Whether it can keep a leader depends on it."""
-        if getattr(self, "_top_speed", None) is None:
-            core = PyCore(self.robot.params)
-            v, trim = (0.0, 0.0, 0.0), 0.0  # > 0: the right side trimmed, < 0: the left
-            for _ in range(int(round(3.0 / self.h))):
-                core.hold(1.0 - max(0.0, -trim), 1.0 - max(0.0, trim), self.h)
-                v = core.step(*v)[:3]
-                trim = min(0.5, max(-0.5, trim + 0.5 * v[2]))  # turning left (ω > 0): the right side is stronger
-            self._top_speed = math.hypot(v[0], v[1])
-        return self._top_speed
+        """This robot's straight-line top speed [m/s] (:func:`top_speed_m_s`)."""
+        return top_speed_m_s(self.robot.params, self.h)
 
     def body_velocity(self) -> tuple[float, float, float]:
         """Follower velocity in its own frame: (v_x, v_y, ω)."""
